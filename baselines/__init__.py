@@ -1,0 +1,1 @@
+"""Methods the paper compares against: SUMT, GD, PIDNN, the centralized KF."""
