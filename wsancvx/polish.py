@@ -1,0 +1,174 @@
+"""Active-set Newton polish of an approximate KKT point.
+
+Interior-point solvers stop at a tolerance: Clarabel's objective agrees with Ipopt to about
+1e-8 relative on the paper's instances, but because J is flat near the optimum its u is off
+by about 1e-3. Given the active set that the approximate solution reveals, the KKT
+conditions are a square nonlinear system
+
+    ∇_u J(u) + Σ_{i in active} λ_i ∇g_i(u) = 0   on the free outputs,
+    g_i(u) = 0                                  on the active rows,
+    u_j = bound_j                               on the active bounds,
+
+which Newton's method solves to machine precision in a few steps. The polished point is
+kept only if its multipliers have the right signs and every inactive row still holds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
+from scipy.sparse.linalg import spsolve
+
+from wsancvx.problem import PrimalProblem
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Polished:
+    """A polished KKT point."""
+
+    u: FloatArray
+    lam_energy: FloatArray
+    lam_delay: FloatArray
+    newton_steps: int
+    residual: float
+
+
+def _active_sets(
+    problem: PrimalProblem, u: FloatArray, lam_e: FloatArray, lam_t: FloatArray, tol: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    width = np.maximum(1.0, problem.u_max - problem.u_min)
+    at_lo = u <= problem.u_min + tol * width
+    at_hi = u >= problem.u_max - tol * width
+    g_e = problem.energy_values(u) / np.maximum(1.0, problem.E_res)
+    lam_scale = max(1e-300, float(np.max(np.abs(np.concatenate([lam_e, lam_t, [0.0]])))))
+    energy = np.flatnonzero((lam_e > tol * lam_scale) | (g_e > -tol))
+    delay = np.zeros(0, dtype=np.int64)
+    if problem.delay is not None and problem.delay.m:
+        g_t = problem.delay_values(u) / problem.delay.budget
+        delay = np.flatnonzero((lam_t > tol * lam_scale) | (g_t > -tol))
+    # An output held by an active energy row is not also held by a bound.
+    held = np.zeros(problem.n_a, dtype=bool)
+    held[energy] = True
+    return energy, delay, at_lo & ~held, at_hi & ~held
+
+
+def polish(
+    problem: PrimalProblem,
+    u: FloatArray,
+    lam_energy: FloatArray,
+    lam_delay: FloatArray,
+    tol: float = 1e-6,
+    max_steps: int = 20,
+) -> Polished | None:
+    """Refine (u, λ) by Newton's method on the KKT system of the detected active set.
+
+    Returns ``None`` when Newton fails or the result violates a sign or an inactive row.
+    """
+    u = np.asarray(u, dtype=np.float64).copy()
+    lam_e_in = np.maximum(np.asarray(lam_energy, dtype=np.float64), 0.0)
+    lam_t_in = np.maximum(np.asarray(lam_delay, dtype=np.float64), 0.0)
+    act_e, act_t, at_lo, at_hi = _active_sets(problem, u, lam_e_in, lam_t_in, tol)
+    u[at_lo] = problem.u_min[at_lo]
+    u[at_hi] = problem.u_max[at_hi]
+    free = np.flatnonzero(~(at_lo | at_hi))
+    if np.any(u[_delay_actuators(problem, act_t)] <= 0):
+        return None
+    lam_e = lam_e_in[act_e].copy()
+    lam_t = lam_t_in[act_t].copy()
+    residual = previous = np.inf
+    target = 1e-14 * max(1.0, problem.objective(u))
+    for step in range(1, max_steps + 1):
+        F, K = _kkt(problem, u, free, act_e, act_t, lam_e, lam_t)
+        residual = float(np.max(np.abs(F), initial=0.0))
+        if residual <= target or (residual >= previous and residual <= 1e-10 * target / 1e-14):
+            break  # converged, or stalled at rounding level
+        previous = residual
+        try:
+            delta = np.asarray(spsolve(K.tocsc(), -F))
+        except RuntimeError:
+            return None
+        if not np.all(np.isfinite(delta)):
+            return None
+        u[free] += delta[: len(free)]
+        lam_e += delta[len(free): len(free) + len(act_e)]
+        lam_t += delta[len(free) + len(act_e):]
+    else:
+        return None
+    full_e = np.zeros(problem.n_a)
+    full_e[act_e] = lam_e
+    full_t = np.zeros(problem.m_delay)
+    full_t[act_t] = lam_t
+    if not _admissible(problem, u, full_e, full_t, free):
+        return None
+    return Polished(u, full_e, full_t, step, residual)
+
+
+def _delay_actuators(problem: PrimalProblem, rows: NDArray[np.int64]) -> NDArray[np.int64]:
+    if problem.delay is None or len(rows) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.any(problem.delay.coef[rows] > 0, axis=0))
+
+
+def _kkt(
+    problem: PrimalProblem,
+    u: FloatArray,
+    free: NDArray[np.int64],
+    act_e: NDArray[np.int64],
+    act_t: NDArray[np.int64],
+    lam_e: FloatArray,
+    lam_t: FloatArray,
+) -> tuple[FloatArray, sparse.spmatrix]:
+    """Residual and Jacobian of the reduced KKT system."""
+    n_a = problem.n_a
+    ew = problem.energy_weight
+    grad = problem.gradient(u)
+    hess = sparse.csr_matrix(problem.objective_hessian)
+    energy_jac = sparse.csr_matrix(
+        (2.0 * ew * u[act_e], (np.arange(len(act_e)), act_e)), shape=(len(act_e), n_a)
+    )
+    hess_diag = np.zeros(n_a)
+    np.add.at(hess_diag, act_e, 2.0 * ew * lam_e)
+    rows_g = [problem.energy_values(u)[act_e]]
+    if len(act_t):
+        assert problem.delay is not None
+        coef = problem.delay.coef[act_t]
+        safe_u = np.where(u > 0, u, 1.0)  # columns with u <= 0 carry no delay term here
+        delay_jac = sparse.csr_matrix(-2.0 * coef / safe_u**3)
+        hess_diag += (lam_t[:, None] * 6.0 * coef / safe_u**4).sum(axis=0)
+        rows_g.append(problem.delay_values(u)[act_t])
+        jac = sparse.vstack([energy_jac, delay_jac]).tocsr()
+    else:
+        jac = energy_jac
+    lam = np.concatenate([lam_e, lam_t])
+    stationarity = grad + jac.T @ lam
+    H = (hess + sparse.diags(hess_diag)).tocsr()[free][:, free]
+    G = jac[:, free]
+    K = sparse.bmat([[H, G.T], [G, None]], format="csr")
+    F = np.concatenate([stationarity[free], *rows_g])
+    return F, K
+
+
+def _admissible(
+    problem: PrimalProblem,
+    u: FloatArray,
+    lam_e: FloatArray,
+    lam_t: FloatArray,
+    free: NDArray[np.int64],
+) -> bool:
+    """Signs of multipliers (rows and bounds) and feasibility of the polished point."""
+    if np.any(lam_e < 0) or np.any(lam_t < 0):
+        return False
+    if problem.max_violation(u) > 1e-10:
+        return False
+    grad = problem.lagrangian_gradient(u, lam_e, lam_t)
+    scale = max(1.0, float(np.max(np.abs(problem.gradient(u)))))
+    bound = np.setdiff1d(np.arange(problem.n_a), free)
+    at_lo = bound[np.isclose(u[bound], problem.u_min[bound])]
+    at_hi = bound[np.isclose(u[bound], problem.u_max[bound])]
+    # At a lower bound the gradient must push down (μ_lo = grad >= 0); at an upper bound up.
+    return bool(np.all(grad[at_lo] >= -1e-9 * scale) and np.all(grad[at_hi] <= 1e-9 * scale))

@@ -1,0 +1,513 @@
+"""The primal problem PP (3), held once as data, evaluated and certified from that data.
+
+PP(k) is::
+
+    minimise    J(u) = ||A x̂ + B u - x*||² + α Σ_j Δ k_p u_j²
+    subject to  Δ k_p u_j² <= E_res_j                        (energy rows, one per actuator)
+                Σ_j coef_ij / u_j² + T_d <= T_th_i           (delay rows, one per POI with a row)
+                u_min <= u <= u_max
+
+Every back-end is generated from a :class:`PrimalProblem`; nothing about PP is re-derived
+elsewhere. The object is validated once, on construction; it reads and writes the
+``wsancvx-pp-v1`` JSON format of DESIGN.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
+
+from wsancvx.errors import ProblemError
+
+FloatArray = NDArray[np.float64]
+FORMAT = "wsancvx-pp-v1"
+MAX_DIMENSION = 200_000
+MAX_FILE_BYTES = 1 << 30
+
+
+def _array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    """Convert to a finite float array of the given shape, or raise naming the field."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(name, f"not an array of numbers ({exc})") from None
+    if arr.shape != shape:
+        raise ProblemError(name, f"expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ProblemError(name, "contains non-finite numbers (NaN or infinity)")
+    return arr
+
+
+def _scalar(name: str, value: Any, positive: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ProblemError(name, f"expected a number, got {type(value).__name__}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ProblemError(name, "is not finite")
+    if positive and number <= 0:
+        raise ProblemError(name, f"must be > 0, got {number}")
+    return number
+
+
+@dataclass(frozen=True)
+class DelayRows:
+    """The delay rows Σ_j coef_ij / u_j² + T_d <= T_th_i.
+
+    Attributes
+    ----------
+    coef
+        m × n_a non-negative coefficients; coef_ij > 0 forces u_j > 0.
+    T_th
+        m thresholds, each > T_d.
+    T_d
+        Communication and computing time.
+    poi
+        The POI index of each row (for reports); ``0..m-1`` when not given.
+    """
+
+    coef: FloatArray
+    T_th: FloatArray
+    T_d: float
+    poi: NDArray[np.int64]
+
+    @property
+    def m(self) -> int:
+        """Number of delay rows."""
+        return int(self.coef.shape[0])
+
+    @cached_property
+    def budget(self) -> FloatArray:
+        """T_th - T_d: the delay each row may spend."""
+        return self.T_th - self.T_d
+
+    @cached_property
+    def coef_csr(self) -> sparse.csr_matrix:
+        """The coefficients as a sparse matrix (their support is the rows' actuators)."""
+        return sparse.csr_matrix(self.coef)
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """Result of the closed-form feasibility check.
+
+    Every delay function decreases in each u_j, so PP is feasible iff every row holds at
+    the largest admissible outputs ``u_cap = min(u_max, sqrt(E_res / (Δ k_p)))``.
+    """
+
+    feasible: bool
+    u_cap: FloatArray
+    infeasible_rows: list[int]
+    infeasible_actuators: list[int]
+    row_slack: FloatArray
+
+    @property
+    def strictly_feasible(self) -> bool:
+        """Whether u_cap satisfies every delay row strictly (an interior point exists)."""
+        return self.feasible and bool(np.all(self.row_slack > 0))
+
+
+@dataclass(frozen=True, eq=False)
+class PrimalProblem:
+    """PP (3) as data. Construct directly, from :meth:`from_dict` or :meth:`load`.
+
+    Parameters
+    ----------
+    A, B
+        System and input matrices (n_p × n_p, n_p × n_a).
+    x_hat, x_star
+        State estimate x(k|k) and requirement x* (n_p).
+    alpha, dt, k_p
+        Energy weight α, sampling period Δ, power coefficient k_p (all > 0).
+    u_min, u_max
+        Output bounds (n_a), u_min <= u_max.
+    E_res
+        Residual energy E_j^r(k) >= 0 (n_a).
+    delay
+        Optional delay rows.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    x_hat: FloatArray
+    x_star: FloatArray
+    alpha: float
+    dt: float
+    k_p: float
+    u_min: FloatArray
+    u_max: FloatArray
+    E_res: FloatArray
+    delay: DelayRows | None = None
+    meta: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        B = np.asarray(self.B, dtype=np.float64)
+        if B.ndim != 2:
+            raise ProblemError("B", f"expected a 2-D array, got {B.ndim} dimensions")
+        n_p, n_a = B.shape
+        set_ = object.__setattr__
+        set_(self, "B", _array("B", B, (n_p, n_a)))
+        set_(self, "A", _array("A", self.A, (n_p, n_p)))
+        for name in ("x_hat", "x_star"):
+            set_(self, name, _array(name, getattr(self, name), (n_p,)))
+        for name in ("u_min", "u_max", "E_res"):
+            set_(self, name, _array(name, getattr(self, name), (n_a,)))
+        for name in ("alpha", "dt", "k_p"):
+            set_(self, name, _scalar(name, getattr(self, name)))
+        bad = np.flatnonzero(self.u_min > self.u_max)
+        if len(bad):
+            raise ProblemError("u_min", f"u_min > u_max for actuator(s) {bad[:5].tolist()}")
+        if np.any(self.E_res < 0):
+            raise ProblemError("E_res", "residual energy must be >= 0")
+        if self.delay is not None:
+            set_(self, "delay", _validate_delay(self.delay, n_p, n_a))
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n_a(self) -> int:
+        """Number of actuators (variables)."""
+        return int(self.B.shape[1])
+
+    @property
+    def n_p(self) -> int:
+        """Number of POIs (states)."""
+        return int(self.B.shape[0])
+
+    @property
+    def m_delay(self) -> int:
+        """Number of delay rows."""
+        return 0 if self.delay is None else self.delay.m
+
+    @property
+    def energy_weight(self) -> float:
+        """Δ k_p: the energy E_j = Δ k_p u_j² of one step."""
+        return self.dt * self.k_p
+
+    @cached_property
+    def offset(self) -> FloatArray:
+        """c = A x̂ - x*, so that the control error is ||c + B u||²."""
+        return self.A @ self.x_hat - self.x_star
+
+    @cached_property
+    def energy_radius(self) -> FloatArray:
+        """sqrt(E_res / (Δ k_p)): the energy rows as |u_j| <= radius_j."""
+        return np.sqrt(self.E_res / self.energy_weight)
+
+    @cached_property
+    def box(self) -> tuple[FloatArray, FloatArray]:
+        """Bounds implied by the bounds, energy rows and delay rows together.
+
+        A delay row i alone forces coef_ij / u_j² <= T_th_i - T_d, i.e.
+        u_j >= sqrt(coef_ij / (T_th_i - T_d)). The box contains the feasible set and is
+        empty when an actuator cannot meet its bounds and its energy row together.
+        """
+        lo = np.maximum(self.u_min, -self.energy_radius)
+        hi = np.minimum(self.u_max, self.energy_radius)
+        if self.delay is not None and self.delay.m:
+            implied = np.sqrt(np.max(self.delay.coef / self.delay.budget[:, None], axis=0))
+            lo = np.maximum(lo, implied)
+        return lo, hi
+
+    # ------------------------------------------------------------ evaluation
+    def objective_parts(self, u: ArrayLike) -> tuple[float, float]:
+        """(J1, J2): control error ||A x̂ + B u - x*||² and α Σ_j E_j."""
+        u = np.asarray(u, dtype=np.float64)
+        residual = self.offset + self.B @ u
+        return float(residual @ residual), float(self.alpha * self.energy_weight * (u @ u))
+
+    def objective(self, u: ArrayLike) -> float:
+        """J(u) = J1 + J2."""
+        j1, j2 = self.objective_parts(u)
+        return j1 + j2
+
+    def gradient(self, u: ArrayLike) -> FloatArray:
+        """∇J(u) = 2 B'(c + B u) + 2 α Δ k_p u."""
+        u = np.asarray(u, dtype=np.float64)
+        return 2.0 * (self.B.T @ (self.offset + self.B @ u)) + 2.0 * self.alpha * (
+            self.energy_weight * u
+        )
+
+    @cached_property
+    def objective_hessian(self) -> FloatArray:
+        """∇²J = 2 B'B + 2 α Δ k_p I (constant)."""
+        return 2.0 * (self.B.T @ self.B) + 2.0 * self.alpha * self.energy_weight * np.eye(
+            self.n_a
+        )
+
+    def energy_values(self, u: ArrayLike) -> FloatArray:
+        """g_E(u) = Δ k_p u² - E_res (feasible when <= 0)."""
+        u = np.asarray(u, dtype=np.float64)
+        return self.energy_weight * u * u - self.E_res
+
+    def delay_values(self, u: ArrayLike) -> FloatArray:
+        """g_T(u) = Σ_j coef_ij / u_j² + T_d - T_th (inf where a term has u_j <= 0)."""
+        if self.delay is None:
+            return np.zeros(0)
+        return self.delay_terms(u) - self.delay.budget
+
+    def delay_terms(self, u: ArrayLike) -> FloatArray:
+        """G_i(u) = Σ_j coef_ij / u_j² (the actuation delay of each row)."""
+        if self.delay is None:
+            return np.zeros(0)
+        u = np.asarray(u, dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            inverse_sq = np.where(u > 0, 1.0 / np.maximum(u, 1e-300) ** 2, np.inf)
+        coef = self.delay.coef_csr
+        out = np.asarray(coef @ np.where(np.isfinite(inverse_sq), inverse_sq, 0.0)).ravel()
+        # Any term with coef > 0 at u_j <= 0 is infinite.
+        blocked = np.asarray(coef @ (~np.isfinite(inverse_sq)).astype(float)).ravel() > 0
+        out[blocked] = np.inf
+        return out
+
+    def delay_jacobian(self, u: ArrayLike) -> sparse.csr_matrix:
+        """∂g_T/∂u = -2 coef_ij / u_j³ (sparse, m × n_a)."""
+        assert self.delay is not None
+        u = np.asarray(u, dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            scale = -2.0 / u**3
+        return sparse.csr_matrix(self.delay.coef_csr.multiply(scale[None, :]))
+
+    def violations(self, u: ArrayLike) -> dict[str, float]:
+        """Largest relative violation of each constraint family.
+
+        Energy rows are measured relative to max(1, E_res_j), delay rows relative to their
+        budget T_th - T_d, bounds relative to max(1, |bound|).
+        """
+        u = np.asarray(u, dtype=np.float64)
+        energy = np.maximum(self.energy_values(u), 0.0) / np.maximum(1.0, self.E_res)
+        lower = np.maximum(self.u_min - u, 0.0) / np.maximum(1.0, np.abs(self.u_min))
+        upper = np.maximum(u - self.u_max, 0.0) / np.maximum(1.0, np.abs(self.u_max))
+        out = {
+            "energy": float(energy.max(initial=0.0)),
+            "bounds": float(max(lower.max(initial=0.0), upper.max(initial=0.0))),
+            "delay": 0.0,
+        }
+        if self.delay is not None and self.delay.m:
+            delay = np.maximum(self.delay_values(u), 0.0) / self.delay.budget
+            out["delay"] = float(delay.max(initial=0.0))
+        return out
+
+    def max_violation(self, u: ArrayLike) -> float:
+        """The largest relative constraint violation (0 when feasible; inf off the domain)."""
+        return max(self.violations(u).values())
+
+    def lagrangian(self, u: ArrayLike, lam_energy: ArrayLike, lam_delay: ArrayLike) -> float:
+        """L(u, λ) = J(u) + λ_E' g_E(u) + λ_T' g_T(u) (bounds kept as a box)."""
+        u = np.asarray(u, dtype=np.float64)
+        value = self.objective(u) + float(np.dot(lam_energy, self.energy_values(u)))
+        if self.delay is not None and self.delay.m:
+            lam_delay = np.asarray(lam_delay, dtype=np.float64)
+            active = lam_delay > 0
+            value += float(np.dot(lam_delay[active], self.delay_values(u)[active]))
+        return value
+
+    def lagrangian_gradient(
+        self, u: ArrayLike, lam_energy: ArrayLike, lam_delay: ArrayLike
+    ) -> FloatArray:
+        """∇_u L(u, λ)."""
+        u = np.asarray(u, dtype=np.float64)
+        grad = self.gradient(u) + 2.0 * self.energy_weight * np.asarray(lam_energy) * u
+        if self.delay is not None and self.delay.m:
+            grad = grad + self.delay_jacobian(u).T @ np.asarray(lam_delay, dtype=np.float64)
+        return np.asarray(grad)
+
+    # ----------------------------------------------------------- feasibility
+    def feasibility(self) -> Feasibility:
+        """Closed-form feasibility: each delay row at the largest admissible outputs."""
+        u_cap = np.minimum(self.u_max, self.energy_radius)
+        lower = np.maximum(self.u_min, -self.energy_radius)
+        bad_actuators = np.flatnonzero(lower > u_cap + 1e-12 * np.maximum(1.0, np.abs(u_cap)))
+        if self.delay is not None and self.delay.m:
+            slack = self.delay.budget - self.delay_terms(u_cap)
+            bad_rows = [int(self.delay.poi[i]) for i in np.flatnonzero(~(slack >= 0))]
+        else:
+            slack = np.zeros(0)
+            bad_rows = []
+        return Feasibility(
+            feasible=not bad_rows and len(bad_actuators) == 0,
+            u_cap=u_cap,
+            infeasible_rows=bad_rows,
+            infeasible_actuators=bad_actuators.tolist(),
+            row_slack=slack,
+        )
+
+    # ---------------------------------------------------------------- variants
+    def without_delay(self) -> PrimalProblem:
+        """The same problem with its delay rows removed (a box-constrained QP)."""
+        return self.replace(delay=None)
+
+    def replace(self, **changes: Any) -> PrimalProblem:
+        """Return a validated copy with some fields changed."""
+        fields = {
+            name: getattr(self, name)
+            for name in ("A", "B", "x_hat", "x_star", "alpha", "dt", "k_p", "u_min", "u_max",
+                         "E_res", "delay", "meta")
+        }
+        fields.update(changes)
+        return PrimalProblem(**fields)
+
+    # ------------------------------------------------------------------- I/O
+    def to_dict(self) -> dict[str, Any]:
+        """The ``wsancvx-pp-v1`` representation (plain JSON types)."""
+        out: dict[str, Any] = {
+            "format": FORMAT,
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "x_hat": self.x_hat.tolist(),
+            "x_star": self.x_star.tolist(),
+            "alpha": self.alpha,
+            "dt": self.dt,
+            "k_p": self.k_p,
+            "u_min": self.u_min.tolist(),
+            "u_max": self.u_max.tolist(),
+            "E_res": self.E_res.tolist(),
+        }
+        if self.delay is not None:
+            out["delay"] = {
+                "coef": self.delay.coef.tolist(),
+                "T_th": self.delay.T_th.tolist(),
+                "T_d": self.delay.T_d,
+                "poi": self.delay.poi.tolist(),
+            }
+        if self.meta:
+            out["meta"] = self.meta
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any) -> PrimalProblem:
+        """Validate untrusted ``wsancvx-pp-v1`` data and build the problem.
+
+        Sizes are checked against the shapes declared by ``x_hat`` and ``E_res`` before any
+        large array is built.
+        """
+        if not isinstance(data, dict):
+            raise ProblemError("(root)", "expected a JSON object")
+        if data.get("format") != FORMAT:
+            raise ProblemError("format", f"expected {FORMAT!r}, got {data.get('format')!r}")
+        required = ("A", "B", "x_hat", "x_star", "alpha", "dt", "k_p", "u_min", "u_max", "E_res")
+        for name in required:
+            if name not in data:
+                raise ProblemError(name, "missing")
+        n_p = _declared_length(data, "x_hat")
+        n_a = _declared_length(data, "E_res")
+        _check_matrix_shape(data, "A", n_p, n_p)
+        _check_matrix_shape(data, "B", n_p, n_a)
+        for name, length in (("x_star", n_p), ("u_min", n_a), ("u_max", n_a)):
+            _check_vector_shape(data, name, length)
+        delay = None
+        if data.get("delay") is not None:
+            delay = _delay_from_dict(data["delay"], n_p, n_a)
+        meta = data.get("meta", {})
+        return cls(
+            A=_array("A", data["A"], (n_p, n_p)),
+            B=_array("B", data["B"], (n_p, n_a)),
+            x_hat=_array("x_hat", data["x_hat"], (n_p,)),
+            x_star=_array("x_star", data["x_star"], (n_p,)),
+            alpha=_scalar("alpha", data["alpha"]),
+            dt=_scalar("dt", data["dt"]),
+            k_p=_scalar("k_p", data["k_p"]),
+            u_min=_array("u_min", data["u_min"], (n_a,)),
+            u_max=_array("u_max", data["u_max"], (n_a,)),
+            E_res=_array("E_res", data["E_res"], (n_a,)),
+            delay=delay,
+            meta=meta if isinstance(meta, dict) else {},
+        )
+
+    def save(self, path: str | Path) -> None:
+        """Write the instance as ``wsancvx-pp-v1`` JSON."""
+        Path(path).write_text(json.dumps(self.to_dict()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> PrimalProblem:
+        """Read and validate a ``wsancvx-pp-v1`` JSON file (JSON only: no pickle, no eval)."""
+        path = Path(path)
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ProblemError("(file)", f"{size} bytes exceeds the {MAX_FILE_BYTES}-byte limit")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ProblemError("(file)", f"invalid JSON: {exc}") from None
+        except UnicodeDecodeError:
+            raise ProblemError("(file)", "not UTF-8 text") from None
+        return cls.from_dict(data)
+
+
+def _declared_length(data: dict[str, Any], name: str) -> int:
+    value = data[name]
+    if not isinstance(value, list):
+        raise ProblemError(name, "expected a list of numbers")
+    if not 1 <= len(value) <= MAX_DIMENSION:
+        raise ProblemError(name, f"length {len(value)} outside 1..{MAX_DIMENSION}")
+    return len(value)
+
+
+def _check_vector_shape(data: dict[str, Any], name: str, length: int) -> None:
+    value = data[name]
+    if not isinstance(value, list) or len(value) != length:
+        got = len(value) if isinstance(value, list) else type(value).__name__
+        raise ProblemError(name, f"expected a list of {length} numbers, got {got}")
+
+
+def _check_matrix_shape(data: Any, name: str, rows: int, cols: int) -> None:
+    value = data[name] if isinstance(data, dict) else data
+    if not isinstance(value, list) or len(value) != rows:
+        got = len(value) if isinstance(value, list) else type(value).__name__
+        raise ProblemError(name, f"expected {rows} rows, got {got}")
+    for i, row in enumerate(value):
+        if not isinstance(row, list) or len(row) != cols:
+            raise ProblemError(name, f"row {i}: expected {cols} numbers")
+
+
+def _delay_from_dict(raw: Any, n_p: int, n_a: int) -> DelayRows:
+    if not isinstance(raw, dict):
+        raise ProblemError("delay", "expected an object with coef, T_th, T_d")
+    for key in ("coef", "T_th", "T_d"):
+        if key not in raw:
+            raise ProblemError(f"delay.{key}", "missing")
+    if not isinstance(raw["T_th"], list) or len(raw["T_th"]) > MAX_DIMENSION:
+        raise ProblemError("delay.T_th", "expected a list of numbers")
+    m = len(raw["T_th"])
+    if not isinstance(raw["coef"], list) or len(raw["coef"]) != m:
+        raise ProblemError("delay.coef", f"expected {m} rows (one per T_th)")
+    for i, row in enumerate(raw["coef"]):
+        if not isinstance(row, list) or len(row) != n_a:
+            raise ProblemError("delay.coef", f"row {i}: expected {n_a} numbers")
+    poi = raw.get("poi", list(range(m)))
+    return DelayRows(
+        coef=_array("delay.coef", raw["coef"], (m, n_a)),
+        T_th=_array("delay.T_th", raw["T_th"], (m,)),
+        T_d=_scalar("delay.T_d", raw["T_d"], positive=False),
+        poi=np.asarray(poi),
+    )
+
+
+def _validate_delay(delay: DelayRows, n_p: int, n_a: int) -> DelayRows:
+    coef = np.asarray(delay.coef, dtype=np.float64)
+    if coef.ndim != 2:
+        raise ProblemError("delay.coef", "expected a 2-D array")
+    m = coef.shape[0]
+    coef = _array("delay.coef", coef, (m, n_a))
+    T_th = _array("delay.T_th", delay.T_th, (m,))
+    T_d = _scalar("delay.T_d", delay.T_d, positive=False)
+    if T_d < 0:
+        raise ProblemError("delay.T_d", "must be >= 0")
+    if np.any(coef < 0):
+        raise ProblemError("delay.coef", "delay coefficients must be >= 0")
+    bad = np.flatnonzero(~(T_th > T_d))
+    if len(bad):
+        raise ProblemError("delay.T_th", f"T_th <= T_d in row(s) {bad[:5].tolist()}")
+    poi_raw = np.asarray(delay.poi)
+    if poi_raw.shape != (m,) or (m and not np.issubdtype(poi_raw.dtype, np.integer)):
+        raise ProblemError("delay.poi", f"expected {m} integer POI indices")
+    poi = poi_raw.astype(np.int64)
+    if m and (poi.min() < 0 or poi.max() >= n_p):
+        raise ProblemError("delay.poi", f"POI index outside 0..{n_p - 1}")
+    return DelayRows(coef=coef, T_th=T_th, T_d=T_d, poi=poi)

@@ -1,0 +1,138 @@
+"""The contract every back-end follows.
+
+A back-end subclasses :class:`Method` and implements :meth:`Method._solve`, returning a
+:class:`RawSolution`. :meth:`Method.solve` does everything that must be identical across
+back-ends: the closed-form feasibility pre-check (no back-end iterates on an infeasible
+instance), timing, evaluation of J and the violation from the problem object, and the
+certificate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.errors import MethodNotApplicable
+from wsancvx.problem import PrimalProblem
+from wsancvx.result import SolveResult, Status, certify
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class RawSolution:
+    """What a back-end hands back to :meth:`Method.solve`."""
+
+    status: Status
+    u: FloatArray | None
+    lam_energy: FloatArray | None = None
+    lam_delay: FloatArray | None = None
+    iterations: dict[str, int] | None = None
+    messages: int | None = None
+    setup_time_s: float | None = None
+    solve_time_s: float | None = None
+    message: str = ""
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+class Method:
+    """Base class of a solution method (one instance may keep caches across solves).
+
+    Attributes
+    ----------
+    name
+        Registry name.
+    handles_delay
+        Whether the method accepts instances with delay rows.
+    """
+
+    name: str = "base"
+    handles_delay: ClassVar[bool] = True
+
+    def __init__(self, **options: Any) -> None:
+        self.options = options
+
+    def solve(self, problem: PrimalProblem, warm_start: SolveResult | None = None) -> SolveResult:
+        """Solve PP and certify the answer.
+
+        Parameters
+        ----------
+        problem
+            The instance.
+        warm_start
+            A previous result (e.g. of the previous control step) that methods able to
+            warm-start may use.
+        """
+        if problem.m_delay and not self.handles_delay:
+            raise MethodNotApplicable(
+                f"method {self.name!r} solves box-constrained QPs only, and this instance has "
+                f"{problem.m_delay} delay row(s); use one of: {', '.join(delay_methods())}"
+            )
+        feasibility = problem.feasibility()
+        if not feasibility.feasible:
+            rows = ", ".join(map(str, feasibility.infeasible_rows[:10]))
+            parts = []
+            if feasibility.infeasible_rows:
+                parts.append(f"delay rows of POI(s) {rows} cannot be met at full output")
+            if feasibility.infeasible_actuators:
+                parts.append(f"bounds and energy of actuator(s) "
+                             f"{feasibility.infeasible_actuators[:10]} are incompatible")
+            return SolveResult(
+                method=self.name,
+                status=Status.INFEASIBLE,
+                u=None,
+                infeasible_rows=feasibility.infeasible_rows,
+                message="closed-form pre-check: " + "; ".join(parts),
+                extras={"infeasible_actuators": feasibility.infeasible_actuators},
+            )
+        start = time.perf_counter()
+        try:
+            raw = self._solve(problem, warm_start)
+        except MethodNotApplicable:
+            raise
+        except Exception as exc:  # a crashed solver is reported, not propagated
+            return SolveResult(
+                method=self.name, status=Status.ERROR, u=None,
+                solve_time_s=time.perf_counter() - start,
+                message=f"{type(exc).__name__}: {exc}",
+            )
+        elapsed = time.perf_counter() - start
+        return self._finish(problem, raw, elapsed)
+
+    def _finish(self, problem: PrimalProblem, raw: RawSolution, elapsed: float) -> SolveResult:
+        setup = raw.setup_time_s if raw.setup_time_s is not None else 0.0
+        solve = raw.solve_time_s if raw.solve_time_s is not None else elapsed - setup
+        result = SolveResult(
+            method=self.name,
+            status=raw.status,
+            u=raw.u,
+            lam_energy=raw.lam_energy,
+            lam_delay=raw.lam_delay,
+            iterations=raw.iterations,
+            messages=raw.messages,
+            setup_time_s=setup,
+            solve_time_s=solve,
+            message=raw.message,
+            extras=raw.extras,
+        )
+        if raw.u is not None:
+            u = np.asarray(raw.u, dtype=np.float64)
+            result.u = u
+            result.objective = problem.objective(u)
+            result.certificate = certify(problem, u, raw.lam_energy, raw.lam_delay)
+            result.max_violation = result.certificate.max_violation
+        return result
+
+    def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
+        raise NotImplementedError
+
+
+def delay_methods() -> list[str]:
+    """Installed methods that accept delay rows (for error messages)."""
+    from wsancvx.solvers import available_methods, method_info
+
+    return [name for name in available_methods() if method_info(name).handles_delay]

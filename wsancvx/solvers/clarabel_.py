@@ -1,0 +1,231 @@
+"""CVXPY -> Clarabel: the certified reference optimum.
+
+The model is generated from the :class:`~wsancvx.problem.PrimalProblem` and compiled once
+per *structure* (sizes, B, and the support of the delay coefficients); every control step on
+the same topology only updates DPP parameters. All constraint families are vectorised: one
+expression per family, so compile time grows linearly with the number of non-zeros.
+
+Each delay term coef_ij / u_j² is written through conic constraints that stay valid when the
+coefficient is zero (so a step without an event re-uses the same compiled model)::
+
+    y_ij <= u_j + big_ij                  (big_ij = 0 where q_ij > 0, else it frees y_ij)
+    w_ij y_ij >= q_ij²,  w, y >= 0        (rotated SOC; q_ij = (coef_ij / budget_i)^(1/4))
+    v_ij >= w_ij²                         so v_ij >= coef_ij / (budget_i u_j²)
+    Σ_j v_ij <= 1                         the delay row divided by its budget T_th - T_d
+
+The objective is scaled by 1 / J(u_cap) and energy rows by 1 / max(1, E_res), which is what
+makes Clarabel report ``optimal`` instead of ``optimal_inaccurate`` on the paper's instances
+(objectives are of order 1e6). Multipliers are mapped back to the original scaling.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
+
+from wsancvx.polish import polish
+from wsancvx.problem import PrimalProblem
+from wsancvx.result import SolveResult, Status
+from wsancvx.solvers.base import Method, RawSolution
+
+FloatArray = NDArray[np.float64]
+
+_STATUS = {
+    cp.OPTIMAL: Status.OPTIMAL,
+    cp.OPTIMAL_INACCURATE: Status.OPTIMAL_INACCURATE,
+    cp.INFEASIBLE: Status.INFEASIBLE,
+    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    cp.USER_LIMIT: Status.ITERATION_LIMIT,
+}
+
+DEFAULT_SETTINGS: dict[str, Any] = {
+    "tol_gap_abs": 1e-9,
+    "tol_gap_rel": 1e-9,
+    "tol_feas": 1e-9,
+    "max_iter": 200,
+}
+
+
+@dataclass
+class _Slots:
+    """Delay-term slots: (row, actuator) pairs in the compiled model."""
+
+    rows: NDArray[np.int64]  # slot row of each pair
+    cols: NDArray[np.int64]  # actuator of each pair
+    n_rows: int
+    by_poi: bool  # rows are POIs (the model serves any event set on this topology)
+
+
+def _slots(problem: PrimalProblem) -> _Slots:
+    """Use the support of B (rows = POIs) when the delay rows fit it, else the rows' own."""
+    B_support = problem.B != 0
+    delay = problem.delay
+    if delay is None:
+        rows, cols = np.nonzero(B_support)
+        return _Slots(rows, cols, problem.n_p, True)
+    pois = delay.poi
+    fits = len(np.unique(pois)) == len(pois) and not np.any((delay.coef > 0) & ~B_support[pois])
+    if fits:
+        rows, cols = np.nonzero(B_support)
+        return _Slots(rows, cols, problem.n_p, True)
+    rows, cols = np.nonzero(delay.coef > 0)
+    return _Slots(rows, cols, delay.m, False)
+
+
+def _structure_key(problem: PrimalProblem, slots: _Slots) -> str:
+    digest = hashlib.sha1()
+    digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
+    digest.update(problem.B.tobytes())
+    digest.update(slots.rows.tobytes())
+    digest.update(slots.cols.tobytes())
+    digest.update(bytes([slots.by_poi]))
+    digest.update(np.int64(slots.n_rows).tobytes())
+    return digest.hexdigest()
+
+
+class _Model:
+    """A compiled DPP model for one structure."""
+
+    def __init__(self, problem: PrimalProblem, slots: _Slots) -> None:
+        n_a, n_p, nnz = problem.n_a, problem.n_p, len(slots.rows)
+        self.slots = slots
+        self.u = cp.Variable(n_a, name="u")
+        self.c = cp.Parameter(n_p, name="c")
+        self.root_scale = cp.Parameter(nonneg=True, name="root_scale")
+        self.p_en = cp.Parameter(nonneg=True, name="p_en")
+        self.lo = cp.Parameter(n_a, name="lo")
+        self.hi = cp.Parameter(n_a, name="hi")
+        self.e_coef = cp.Parameter(n_a, nonneg=True, name="e_coef")
+        self.e_rhs = cp.Parameter(n_a, nonneg=True, name="e_rhs")
+        B = sparse.csr_matrix(problem.B)
+        # c holds sqrt(scale) * (A x̂ - x*), so the scaled error stays DPP (no parameter products).
+        objective = cp.sum_squares(self.c + self.root_scale * (B @ self.u)) + self.p_en * (
+            cp.sum_squares(self.u)
+        )
+        self.energy = cp.multiply(self.e_coef, cp.square(self.u)) <= self.e_rhs
+        constraints: list[cp.Constraint] = [self.u >= self.lo, self.u <= self.hi, self.energy]
+        self.delay: cp.Constraint | None = None
+        if nnz:
+            self.q = cp.Parameter(nnz, nonneg=True, name="q")
+            self.big = cp.Parameter(nnz, nonneg=True, name="big")
+            y = cp.Variable(nnz, name="y")
+            w = cp.Variable(nnz, name="w")
+            v = cp.Variable(nnz, name="v")
+            select = sparse.csr_matrix((np.ones(nnz), (np.arange(nnz), slots.cols)), (nnz, n_a))
+            gather = sparse.csr_matrix((np.ones(nnz), (slots.rows, np.arange(nnz))),
+                                       (slots.n_rows, nnz))
+            self.delay = gather @ v <= 1.0
+            constraints += [
+                y <= select @ self.u + self.big,
+                cp.SOC(w + y, cp.vstack([2.0 * self.q, w - y]), axis=0),
+                cp.square(w) <= v,
+                self.delay,
+            ]
+        self.problem = cp.Problem(cp.Minimize(objective), constraints)
+        assert self.problem.is_dcp(dpp=True)
+        self.compiled = False
+
+    def load(self, problem: PrimalProblem) -> tuple[float, FloatArray, FloatArray]:
+        """Set the parameters from an instance; return (objective scale, E norm, budgets)."""
+        u_cap = np.clip(problem.feasibility().u_cap, problem.u_min, problem.u_max)
+        scale = 1.0 / max(1.0, problem.objective(u_cap), problem.objective(np.zeros(problem.n_a)))
+        e_norm = np.maximum(1.0, problem.E_res)
+        self.c.value = np.sqrt(scale) * problem.offset
+        self.root_scale.value = np.sqrt(scale)
+        self.p_en.value = scale * problem.alpha * problem.energy_weight
+        self.lo.value = problem.u_min
+        self.hi.value = problem.u_max
+        self.e_coef.value = problem.energy_weight / e_norm
+        self.e_rhs.value = problem.E_res / e_norm
+        budgets = np.ones(self.slots.n_rows)
+        if self.delay is not None:
+            q = np.zeros(len(self.slots.rows))
+            if problem.delay is not None and problem.delay.m:
+                coef_slots = np.zeros((self.slots.n_rows, problem.n_a))
+                row_of = problem.delay.poi if self.slots.by_poi else np.arange(problem.delay.m)
+                coef_slots[row_of] = problem.delay.coef / problem.delay.budget[:, None]
+                budgets[row_of] = problem.delay.budget
+                q = coef_slots[self.slots.rows, self.slots.cols] ** 0.25
+            self.q.value = q
+            width = np.abs(problem.u_max - problem.u_min) + np.abs(problem.u_min) + 1.0
+            self.big.value = np.where(q > 0, 0.0, width[self.slots.cols])
+        return scale, e_norm, budgets
+
+
+class ClarabelMethod(Method):
+    """The reference centralized solve (CVXPY -> Clarabel), cached per structure.
+
+    Parameters
+    ----------
+    polish
+        Refine Clarabel's point by active-set Newton (:mod:`wsancvx.polish`); the polished
+        point replaces it only when it passes the sign and feasibility checks.
+    **settings
+        Clarabel settings overriding :data:`DEFAULT_SETTINGS`.
+    """
+
+    name = "clarabel"
+    handles_delay = True
+
+    def __init__(self, polish: bool = True, **settings: Any) -> None:
+        super().__init__(polish=polish, **settings)
+        self.polish = polish
+        self.settings = {**DEFAULT_SETTINGS, **settings}
+        self._models: dict[str, _Model] = {}
+
+    def _model(self, problem: PrimalProblem) -> tuple[_Model, float]:
+        slots = _slots(problem)
+        key = _structure_key(problem, slots)
+        start = time.perf_counter()
+        if key not in self._models:
+            self._models[key] = _Model(problem, slots)
+        return self._models[key], time.perf_counter() - start
+
+    def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
+        model, build_time = self._model(problem)
+        scale, e_norm, budgets = model.load(problem)
+        start = time.perf_counter()
+        model.problem.solve(solver=cp.CLARABEL, **self.settings)
+        wall = time.perf_counter() - start
+        stats = model.problem.solver_stats
+        solver_time = float(stats.solve_time) if stats.solve_time is not None else wall
+        first = not model.compiled
+        model.compiled = True
+        status = _STATUS.get(model.problem.status, Status.ERROR)
+        u = model.u.value
+        lam_e = lam_t = None
+        if u is not None and model.energy.dual_value is not None:
+            lam_e = np.asarray(model.energy.dual_value) / (scale * e_norm)
+            if problem.delay is not None and problem.delay.m and model.delay is not None:
+                duals = np.asarray(model.delay.dual_value) / (scale * budgets)
+                row_of = problem.delay.poi if model.slots.by_poi else np.arange(problem.delay.m)
+                lam_t = duals[row_of]
+            else:
+                lam_t = np.zeros(problem.m_delay)
+        u = None if u is None else np.asarray(u, dtype=np.float64)
+        polished_steps = 0
+        if self.polish and u is not None and lam_e is not None and lam_t is not None:
+            refined = polish(problem, u, lam_e, lam_t)
+            if refined is not None:
+                u, lam_e, lam_t = refined.u, refined.lam_energy, refined.lam_delay
+                polished_steps = refined.newton_steps
+        return RawSolution(
+            status=status,
+            u=u,
+            lam_energy=lam_e,
+            lam_delay=lam_t,
+            iterations={"outer": int(stats.num_iters or 0), "inner": 0},
+            setup_time_s=build_time + (wall - solver_time),
+            solve_time_s=solver_time,
+            message=f"cvxpy status {model.problem.status}",
+            extras={"native_status": model.problem.status, "compiled_now": first,
+                    "polish_steps": polished_steps,
+                    "objective_scale": scale},
+        )
