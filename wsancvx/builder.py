@@ -173,3 +173,42 @@ def first_step_problem(scenario: Scenario) -> PrimalProblem:
     return build_problem(
         scenario, np.full(scenario.n_p, cfg.x0), np.full(scenario.n_a, cfg.E0)
     )
+
+
+def relax_infeasible_rows(
+    problem: PrimalProblem, policy: str = "relax"
+) -> tuple[PrimalProblem, list[int]]:
+    """Make a PP with unmeetable delay rows solvable, under a named policy.
+
+    Parameters
+    ----------
+    problem
+        The instance.
+    policy
+        ``"relax"``: raise each infeasible row's T_th to the smallest delay its actuators can
+        achieve (outputs at their admissible maximum), times 1 + 1e-9 so that an interior
+        remains; ``"drop"``: remove those rows.
+
+    Returns
+    -------
+    problem, relaxed
+        The solvable instance and the POI indices of the rows that were changed.
+    """
+    if policy not in ("relax", "drop"):
+        raise ValueError(f"unknown infeasibility policy {policy!r}; use 'relax' or 'drop'")
+    feasibility = problem.feasibility()
+    if problem.delay is None or not feasibility.infeasible_rows:
+        return problem, []
+    delay = problem.delay
+    bad = ~(feasibility.row_slack >= 0)
+    achievable = problem.delay_terms(feasibility.u_cap)
+    T_th = delay.T_th.copy()
+    if policy == "drop":
+        keep = ~bad
+    else:
+        # A row no admissible output can meet (an actuator with no energy left) is dropped.
+        keep = ~(bad & ~np.isfinite(achievable))
+        fix = bad & keep
+        T_th[fix] = delay.T_d + achievable[fix] * (1.0 + 1e-9)
+    rows = DelayRows(coef=delay.coef[keep], T_th=T_th[keep], T_d=delay.T_d, poi=delay.poi[keep])
+    return problem.replace(delay=rows if rows.m else None), feasibility.infeasible_rows

@@ -15,12 +15,13 @@ kept only if its multipliers have the right signs and every inactive row still h
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from wsancvx.problem import PrimalProblem
 
@@ -81,23 +82,30 @@ def polish(
     lam_e = lam_e_in[act_e].copy()
     lam_t = lam_t_in[act_t].copy()
     residual = previous = np.inf
-    target = 1e-14 * max(1.0, problem.objective(u))
-    for step in range(1, max_steps + 1):
+    scale = max(1.0, problem.objective(u))
+    converged = False
+    step = 0
+    while step < max_steps:
+        step += 1
         F, K = _kkt(problem, u, free, act_e, act_t, lam_e, lam_t)
         residual = float(np.max(np.abs(F), initial=0.0))
-        if residual <= target or (residual >= previous and residual <= 1e-10 * target / 1e-14):
-            break  # converged, or stalled at rounding level
+        # Converged, or stalled at rounding level once already accurate.
+        if residual <= 1e-14 * scale or (residual >= previous and residual <= 1e-10 * scale):
+            converged = True
+            break
         previous = residual
-        try:
-            delta = np.asarray(spsolve(K.tocsc(), -F))
-        except RuntimeError:
-            return None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", MatrixRankWarning)
+            try:
+                delta = np.asarray(spsolve(K.tocsc(), -F))
+            except (RuntimeError, MatrixRankWarning):
+                return None  # a degenerate active set: keep the solver's point
         if not np.all(np.isfinite(delta)):
             return None
         u[free] += delta[: len(free)]
         lam_e += delta[len(free): len(free) + len(act_e)]
         lam_t += delta[len(free) + len(act_e):]
-    else:
+    if not converged:
         return None
     full_e = np.zeros(problem.n_a)
     full_e[act_e] = lam_e

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -34,7 +34,7 @@ VIOLATION_TOL = 1e-6
 GAP_TOL = 1e-6
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     """The one status set of every method."""
 
     OPTIMAL = "optimal"

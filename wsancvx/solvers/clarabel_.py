@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,7 +130,7 @@ class _Model:
                 self.delay,
             ]
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
-        assert self.problem.is_dcp(dpp=True)
+        assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]
         self.compiled = False
 
     def load(self, problem: PrimalProblem) -> tuple[float, FloatArray, FloatArray]:
@@ -192,7 +193,9 @@ class ClarabelMethod(Method):
         model, build_time = self._model(problem)
         scale, e_norm, budgets = model.load(problem)
         start = time.perf_counter()
-        model.problem.solve(solver=cp.CLARABEL, **self.settings)
+        with warnings.catch_warnings():  # inaccuracy is reported through the status
+            warnings.simplefilter("ignore", UserWarning)
+            model.problem.solve(solver=cp.CLARABEL, **self.settings)
         wall = time.perf_counter() - start
         stats = model.problem.solver_stats
         solver_time = float(stats.solve_time) if stats.solve_time is not None else wall

@@ -1,0 +1,55 @@
+"""Every installed method on the reference problems, tolerances from one table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wsancvx.errors import MethodNotApplicable, MethodNotFound
+from wsancvx.reference import reference_problems, tolerance
+from wsancvx.result import Status
+from wsancvx.solvers import REGISTRY, available_methods, make_method, method_info, solve
+
+REFERENCES = reference_problems()
+
+
+@pytest.mark.parametrize("method", available_methods())
+@pytest.mark.parametrize("ref", REFERENCES, ids=[r.name for r in REFERENCES])
+def test_method_reaches_reference_answer(method, ref):
+    info = method_info(method)
+    if ref.problem.m_delay and not info.handles_delay:
+        with pytest.raises(MethodNotApplicable, match="delay row"):
+            solve(ref.problem, method)
+        return
+    result = solve(ref.problem, method)
+    if not ref.feasible:
+        assert result.status is Status.INFEASIBLE
+        assert result.infeasible_rows == list(ref.infeasible_rows)
+        assert result.u is None
+        return
+    tol = tolerance(method)
+    assert result.u is not None, result.message
+    J_star = ref.problem.objective(ref.u_star)
+    assert abs(result.objective - J_star) <= tol.objective * max(1.0, abs(J_star))
+    assert result.max_violation <= tol.violation
+    np.testing.assert_allclose(result.u, ref.u_star, atol=tol.u)
+
+
+def test_reference_answers_satisfy_kkt():
+    for ref in REFERENCES:
+        if ref.feasible:
+            from wsancvx.result import certify
+
+            cert = certify(ref.problem, ref.u_star, None, ref.lam_delay)
+            assert cert.max_violation <= 1e-12, ref.name
+            assert cert.gap_bound <= 1e-12, ref.name
+
+
+def test_unknown_method_lists_installed():
+    with pytest.raises(MethodNotFound, match=r"installed methods: .*clarabel"):
+        make_method("no-such-method")
+
+
+def test_registry_names_match_rows():
+    assert all(name == info.name for name, info in REGISTRY.items())
+    assert "clarabel" in available_methods()
