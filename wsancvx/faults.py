@@ -1,0 +1,87 @@
+"""Sensor-fault model of Section VI-B: a faulty reading arrives at its actuator as z = 0.
+
+The paper draws 5 sensors at random and makes their readings faulty (time delay or packet
+loss) at steps k = 2–7, 25 and 35. Every one of these numbers is an option here.
+
+With Table I's radii most sensors see no POI at all (about 29 of 100 in the ``covered``
+paper deployments), so a fault drawn among all sensors usually changes nothing. The default
+``among="measuring"`` therefore draws the faulty sensors among those that take at least one
+reading; ``among="all"`` draws them among every sensor, as the paper's text reads literally.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.errors import ConfigError
+from wsancvx.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+PAPER_FAULT_STEPS: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 25, 35)
+
+
+@dataclass(frozen=True)
+class SensorFaults:
+    """Which sensors deliver z = 0, and at which steps.
+
+    Attributes
+    ----------
+    sensors
+        Indices of the faulty sensors; ``None`` draws ``n_faulty`` of them with ``seed``.
+    steps
+        Steps k (1-based, as in the paper) at which the faulty sensors' readings are 0.
+    n_faulty
+        Number of sensors drawn when ``sensors`` is ``None``.
+    seed
+        Seed of the draw.
+    among
+        ``"measuring"``: draw among sensors with at least one POI in range (default);
+        ``"all"``: draw among all sensors.
+    """
+
+    sensors: tuple[int, ...] | None = None
+    steps: tuple[int, ...] = PAPER_FAULT_STEPS
+    n_faulty: int = 5
+    seed: int = 0
+    among: Literal["measuring", "all"] = "measuring"
+
+    def __post_init__(self) -> None:
+        if self.n_faulty < 0:
+            raise ConfigError("n_faulty", "must be non-negative")
+        if self.among not in ("measuring", "all"):
+            raise ConfigError("among", f"{self.among!r} is not one of measuring, all")
+
+    def faulty_sensors(self, scenario: Scenario) -> IntArray:
+        """The faulty sensors of this scenario (sorted)."""
+        if self.sensors is not None:
+            chosen = np.asarray(sorted(set(self.sensors)), dtype=np.int64)
+            if chosen.size and (chosen.min() < 0 or chosen.max() >= scenario.n_s):
+                raise ConfigError("sensors", f"indices must lie in [0, {scenario.n_s})")
+            return chosen
+        if self.among == "measuring":
+            pool = np.unique(scenario.measurement_pairs()[0])
+        else:
+            pool = np.arange(scenario.n_s, dtype=np.int64)
+        if self.n_faulty > len(pool):
+            raise ConfigError("n_faulty", f"only {len(pool)} sensors to choose from")
+        rng = np.random.default_rng(self.seed)
+        return np.sort(rng.choice(pool, size=self.n_faulty, replace=False)).astype(np.int64)
+
+    def mask(self, scenario: Scenario, k: int) -> NDArray[np.bool_]:
+        """Boolean mask over the scalar measurements (order of ``measurement_pairs``)."""
+        sensors = scenario.measurement_pairs()[0]
+        if k not in self.steps:
+            return np.zeros(len(sensors), dtype=bool)
+        return np.isin(sensors, self.faulty_sensors(scenario))
+
+    def apply(self, scenario: Scenario, z: FloatArray, k: int) -> FloatArray:
+        """Return a copy of the stacked measurements ``z`` with the faulty readings set to 0."""
+        out = np.array(z, dtype=float, copy=True)
+        out[self.mask(scenario, k)] = 0.0
+        return out
