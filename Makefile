@@ -4,6 +4,11 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Our linear algebra is small and sparse: BLAS threads only contend (a 200 x 200 solve took
+# 68 ms with two OpenBLAS threads on a loaded 2-core machine, 0.2 ms with one).
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
 
 .PHONY: demo test lint typecheck bench clean
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,14 +95,9 @@ def polish(
             converged = True
             break
         previous = residual
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", MatrixRankWarning)
-            try:
-                delta = np.asarray(spsolve(K.tocsc(), -F))
-            except (RuntimeError, MatrixRankWarning):
-                return None  # a degenerate active set: keep the solver's point
-        if not np.all(np.isfinite(delta)):
-            return None
+        delta = _newton_step(K, F)
+        if delta is None:
+            return None  # a degenerate active set: keep the solver's point
         u[free] += delta[: len(free)]
         lam_e += delta[len(free): len(free) + len(act_e)]
         lam_t += delta[len(free) + len(act_e):]
@@ -119,7 +115,11 @@ def polish(
 def _delay_actuators(problem: PrimalProblem, rows: NDArray[np.int64]) -> NDArray[np.int64]:
     if problem.delay is None or len(rows) == 0:
         return np.zeros(0, dtype=np.int64)
-    return np.flatnonzero(np.any(problem.delay.coef[rows] > 0, axis=0))
+    return np.unique(problem.delay.coef_csr[rows].indices).astype(np.int64)
+
+
+#: Below this many outputs dense linear algebra beats scipy.sparse's per-call overhead.
+DENSE_LIMIT = 300
 
 
 def _kkt(
@@ -130,35 +130,49 @@ def _kkt(
     act_t: NDArray[np.int64],
     lam_e: FloatArray,
     lam_t: FloatArray,
-) -> tuple[FloatArray, sparse.spmatrix]:
-    """Residual and Jacobian of the reduced KKT system."""
-    n_a = problem.n_a
+) -> tuple[FloatArray, FloatArray | sparse.spmatrix]:
+    """Residual and Jacobian of the reduced KKT system (dense when small)."""
+    dense = problem.n_a <= DENSE_LIMIT
     ew = problem.energy_weight
-    grad = problem.gradient(u)
-    hess = sparse.csr_matrix(problem.objective_hessian)
-    energy_jac = sparse.csr_matrix(
-        (2.0 * ew * u[act_e], (np.arange(len(act_e)), act_e)), shape=(len(act_e), n_a)
-    )
-    hess_diag = np.zeros(n_a)
+    safe_u = np.where(u > 0, u, 1.0)  # columns with u <= 0 carry no delay term here
+    hess_diag = np.zeros(problem.n_a)
     np.add.at(hess_diag, act_e, 2.0 * ew * lam_e)
-    rows_g = [problem.energy_values(u)[act_e]]
+    energy_jac = sparse.csr_matrix(
+        (2.0 * ew * u[act_e], (np.arange(len(act_e)), act_e)), shape=(len(act_e), problem.n_a)
+    )
+    jac: FloatArray | sparse.spmatrix = energy_jac.toarray() if dense else energy_jac
+    residual_rows = [problem.energy_values(u)[act_e]]
     if len(act_t):
         assert problem.delay is not None
-        coef = problem.delay.coef[act_t]
-        safe_u = np.where(u > 0, u, 1.0)  # columns with u <= 0 carry no delay term here
-        delay_jac = sparse.csr_matrix(-2.0 * coef / safe_u**3)
-        hess_diag += (lam_t[:, None] * 6.0 * coef / safe_u**4).sum(axis=0)
-        rows_g.append(problem.delay_values(u)[act_t])
-        jac = sparse.vstack([energy_jac, delay_jac]).tocsr()
-    else:
-        jac = energy_jac
-    lam = np.concatenate([lam_e, lam_t])
-    stationarity = grad + jac.T @ lam
-    H = (hess + sparse.diags(hess_diag)).tocsr()[free][:, free]
+        coef: Any = problem.delay.coef[act_t] if dense else problem.delay.coef_csr[act_t]
+        delay_jac = coef * (-2.0 / safe_u**3) if dense else coef.multiply(-2.0 / safe_u**3)
+        hess_diag += np.asarray((coef * (6.0 / safe_u**4) if dense
+                                 else coef.multiply(6.0 / safe_u**4)).T @ lam_t).ravel()
+        residual_rows.append(problem.delay_values(u)[act_t])
+        jac = np.vstack([jac, delay_jac]) if dense else sparse.vstack([jac, delay_jac]).tocsr()
+    stationarity = problem.gradient(u) + jac.T @ np.concatenate([lam_e, lam_t])
+    F = np.concatenate([stationarity[free], *residual_rows])
     G = jac[:, free]
-    K = sparse.bmat([[H, G.T], [G, None]], format="csr")
-    F = np.concatenate([stationarity[free], *rows_g])
-    return F, K
+    if dense:
+        H = (problem.objective_hessian + np.diag(hess_diag))[np.ix_(free, free)]
+        zeros = np.zeros((G.shape[0], G.shape[0]))
+        return F, np.block([[H, G.T], [G, zeros]])
+    H = (problem.objective_hessian_sparse + sparse.diags(hess_diag)).tocsr()[free][:, free]
+    return F, sparse.bmat([[H, G.T], [G, None]], format="csc")
+
+
+def _newton_step(K: FloatArray | sparse.spmatrix, F: FloatArray) -> FloatArray | None:
+    """Solve K δ = -F; ``None`` when K is singular (a degenerate active set)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MatrixRankWarning)
+        try:
+            if isinstance(K, np.ndarray):
+                delta = np.linalg.solve(K, -F)
+            else:
+                delta = np.asarray(spsolve(K, -F))
+        except (RuntimeError, MatrixRankWarning, np.linalg.LinAlgError):
+            return None
+    return np.asarray(delta, dtype=np.float64) if np.all(np.isfinite(delta)) else None
 
 
 def _admissible(

@@ -235,6 +235,18 @@ class PrimalProblem:
         )
 
     @cached_property
+    def B_csr(self) -> sparse.csr_matrix:
+        """B as a sparse matrix (each POI is reached by a few actuators)."""
+        return sparse.csr_matrix(self.B)
+
+    @cached_property
+    def objective_hessian_sparse(self) -> sparse.csr_matrix:
+        """∇²J as a sparse matrix (block diagonal over the subsystems)."""
+        B = self.B_csr
+        weight = 2.0 * self.alpha * self.energy_weight
+        return sparse.csr_matrix(2.0 * (B.T @ B) + weight * sparse.identity(self.n_a))
+
+    @cached_property
     def objective_hessian(self) -> FloatArray:
         """∇²J = 2 B'B + 2 α Δ k_p I (constant)."""
         return 2.0 * (self.B.T @ self.B) + 2.0 * self.alpha * self.energy_weight * np.eye(

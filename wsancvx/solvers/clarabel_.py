@@ -5,17 +5,20 @@ per *structure* (sizes, B, and the support of the delay coefficients); every con
 the same topology only updates DPP parameters. All constraint families are vectorised: one
 expression per family, so compile time grows linearly with the number of non-zeros.
 
-Each delay term coef_ij / u_j² is written through conic constraints that stay valid when the
-coefficient is zero (so a step without an event re-uses the same compiled model)::
+Each delay term coef_ij / u_j² is written through one power cone per term, valid also when
+the coefficient is zero (so a step without an event re-uses the same compiled model)::
 
     y_ij <= u_j + big_ij                  (big_ij = 0 where q_ij > 0, else it frees y_ij)
-    w_ij y_ij >= q_ij²,  w, y >= 0        (rotated SOC; q_ij = (coef_ij / budget_i)^(1/4))
-    v_ij >= w_ij²                         so v_ij >= coef_ij / (budget_i u_j²)
+    y_ij^(2/3) v_ij^(1/3) >= q_ij         (power cone; q_ij = (coef_ij / budget_i)^(1/3))
+                                          so v_ij >= coef_ij / (budget_i u_j²)
     Σ_j v_ij <= 1                         the delay row divided by its budget T_th - T_d
 
-The objective is scaled by 1 / J(u_cap) and energy rows by 1 / max(1, E_res), which is what
-makes Clarabel report ``optimal`` instead of ``optimal_inaccurate`` on the paper's instances
-(objectives are of order 1e6). Multipliers are mapped back to the original scaling.
+The energy rows are the bounds |u_j| <= sqrt(E_res_j / (Δ k_p)) merged into the box (their
+multipliers are recovered from the bound duals); per-term second-order cones made CVXPY's
+compile time grow quadratically with n, the power cones and merged bounds keep it close to
+linear. The objective is scaled by 1 / max(J(0), J(u_cap)), which is what makes Clarabel
+report ``optimal`` instead of ``optimal_inaccurate`` on the paper's instances (objectives are
+of order 1e5 to 1e6). Multipliers are mapped back to the original scaling.
 """
 
 from __future__ import annotations
@@ -103,21 +106,19 @@ class _Model:
         self.p_en = cp.Parameter(nonneg=True, name="p_en")
         self.lo = cp.Parameter(n_a, name="lo")
         self.hi = cp.Parameter(n_a, name="hi")
-        self.e_coef = cp.Parameter(n_a, nonneg=True, name="e_coef")
-        self.e_rhs = cp.Parameter(n_a, nonneg=True, name="e_rhs")
         B = sparse.csr_matrix(problem.B)
         # c holds sqrt(scale) * (A x̂ - x*), so the scaled error stays DPP (no parameter products).
         objective = cp.sum_squares(self.c + self.root_scale * (B @ self.u)) + self.p_en * (
             cp.sum_squares(self.u)
         )
-        self.energy = cp.multiply(self.e_coef, cp.square(self.u)) <= self.e_rhs
-        constraints: list[cp.Constraint] = [self.u >= self.lo, self.u <= self.hi, self.energy]
+        self.lower = self.u >= self.lo
+        self.upper = self.u <= self.hi
+        constraints: list[cp.Constraint] = [self.lower, self.upper]
         self.delay: cp.Constraint | None = None
         if nnz:
             self.q = cp.Parameter(nnz, nonneg=True, name="q")
             self.big = cp.Parameter(nnz, nonneg=True, name="big")
             y = cp.Variable(nnz, name="y")
-            w = cp.Variable(nnz, name="w")
             v = cp.Variable(nnz, name="v")
             select = sparse.csr_matrix((np.ones(nnz), (np.arange(nnz), slots.cols)), (nnz, n_a))
             gather = sparse.csr_matrix((np.ones(nnz), (slots.rows, np.arange(nnz))),
@@ -125,26 +126,22 @@ class _Model:
             self.delay = gather @ v <= 1.0
             constraints += [
                 y <= select @ self.u + self.big,
-                cp.SOC(w + y, cp.vstack([2.0 * self.q, w - y]), axis=0),
-                cp.square(w) <= v,
+                cp.PowCone3D(y, v, self.q, 2.0 / 3.0),
                 self.delay,
             ]
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
         assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]
         self.compiled = False
 
-    def load(self, problem: PrimalProblem) -> tuple[float, FloatArray, FloatArray]:
-        """Set the parameters from an instance; return (objective scale, E norm, budgets)."""
+    def load(self, problem: PrimalProblem) -> tuple[float, FloatArray]:
+        """Set the parameters from an instance; return (objective scale, row budgets)."""
         u_cap = np.clip(problem.feasibility().u_cap, problem.u_min, problem.u_max)
         scale = 1.0 / max(1.0, problem.objective(u_cap), problem.objective(np.zeros(problem.n_a)))
-        e_norm = np.maximum(1.0, problem.E_res)
         self.c.value = np.sqrt(scale) * problem.offset
         self.root_scale.value = np.sqrt(scale)
         self.p_en.value = scale * problem.alpha * problem.energy_weight
-        self.lo.value = problem.u_min
-        self.hi.value = problem.u_max
-        self.e_coef.value = problem.energy_weight / e_norm
-        self.e_rhs.value = problem.E_res / e_norm
+        self.lo.value = np.maximum(problem.u_min, -problem.energy_radius)
+        self.hi.value = np.minimum(problem.u_max, problem.energy_radius)
         budgets = np.ones(self.slots.n_rows)
         if self.delay is not None:
             q = np.zeros(len(self.slots.rows))
@@ -153,11 +150,24 @@ class _Model:
                 row_of = problem.delay.poi if self.slots.by_poi else np.arange(problem.delay.m)
                 coef_slots[row_of] = problem.delay.coef / problem.delay.budget[:, None]
                 budgets[row_of] = problem.delay.budget
-                q = coef_slots[self.slots.rows, self.slots.cols] ** 0.25
+                q = np.cbrt(coef_slots[self.slots.rows, self.slots.cols])
             self.q.value = q
             width = np.abs(problem.u_max - problem.u_min) + np.abs(problem.u_min) + 1.0
             self.big.value = np.where(q > 0, 0.0, width[self.slots.cols])
-        return scale, e_norm, budgets
+        return scale, budgets
+
+    def energy_multipliers(self, problem: PrimalProblem, scale: float) -> FloatArray | None:
+        """λ_E from the duals of the bounds where the energy radius is the binding side."""
+        if self.upper.dual_value is None or self.u.value is None:
+            return None
+        u = np.asarray(self.u.value)
+        radius = problem.energy_radius
+        ew = problem.energy_weight
+        upper = np.where(radius <= problem.u_max, np.asarray(self.upper.dual_value), 0.0)
+        lower = np.where(-radius >= problem.u_min, np.asarray(self.lower.dual_value), 0.0)
+        slope = 2.0 * ew * np.maximum(np.abs(u), 1e-12)
+        # ∂(Δ k_p u²)/∂u = 2 Δ k_p u, so μ = λ_E · 2 Δ k_p |u| at the active side.
+        return (upper + lower) / (scale * slope)
 
 
 class ClarabelMethod(Method):
@@ -191,7 +201,7 @@ class ClarabelMethod(Method):
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         model, build_time = self._model(problem)
-        scale, e_norm, budgets = model.load(problem)
+        scale, budgets = model.load(problem)
         start = time.perf_counter()
         with warnings.catch_warnings():  # inaccuracy is reported through the status
             warnings.simplefilter("ignore", UserWarning)
@@ -204,8 +214,8 @@ class ClarabelMethod(Method):
         status = _STATUS.get(model.problem.status, Status.ERROR)
         u = model.u.value
         lam_e = lam_t = None
-        if u is not None and model.energy.dual_value is not None:
-            lam_e = np.asarray(model.energy.dual_value) / (scale * e_norm)
+        if u is not None and model.upper.dual_value is not None:
+            lam_e = model.energy_multipliers(problem, scale)
             if problem.delay is not None and problem.delay.m and model.delay is not None:
                 duals = np.asarray(model.delay.dual_value) / (scale * budgets)
                 row_of = problem.delay.poi if model.slots.by_poi else np.arange(problem.delay.m)

@@ -1,0 +1,99 @@
+"""The command line: contract of DESIGN.md, exit statuses, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from wsancvx.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def instance(tmp_path, capsys):
+    path = tmp_path / "pp.json"
+    code, out, _ = run(capsys, "export-instance", "--preset", "paper", "--seed", "2",
+                       "-o", str(path))
+    assert code == 0 and "feasible" in out
+    return path
+
+
+def test_solve_json_contract(capsys, instance):
+    code, out, err = run(capsys, "solve", str(instance), "--method", "clarabel", "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    for key in ("method", "status", "u", "objective", "max_violation", "setup_time_s",
+                "solve_time_s", "iterations", "certificate"):
+        assert key in data
+    assert data["status"] == "optimal" and data["max_violation"] <= 1e-7
+
+
+def test_infeasible_instance_is_a_result(capsys, instance):
+    data = json.loads(instance.read_text())
+    data["delay"]["coef"][0] = [c * 1e6 for c in data["delay"]["coef"][0]]
+    instance.write_text(json.dumps(data))
+    code, out, _ = run(capsys, "solve", str(instance), "--json")
+    assert code == 0
+    result = json.loads(out)
+    assert result["status"] == "infeasible"
+    assert result["infeasible_rows"] == [data["delay"]["poi"][0]]
+    assert result["u"] is None
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        ("{not json", "invalid JSON"),
+        ('{"format": "wsancvx-pp-v1"}', "'A'"),
+        ("[1, 2]", "JSON object"),
+    ],
+)
+def test_bad_files_give_one_line_and_status_2(capsys, tmp_path, content, needle):
+    path = tmp_path / "bad.json"
+    path.write_text(content)
+    code, out, err = run(capsys, "solve", str(path))
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and str(path) in err and needle in err
+
+
+def test_nan_and_bad_sign_name_the_field(capsys, instance):
+    data = json.loads(instance.read_text())
+    data["E_res"][0] = -5
+    instance.write_text(json.dumps(data))
+    code, _, err = run(capsys, "solve", str(instance))
+    assert code == 2 and "E_res" in err
+    text = json.dumps(json.loads(instance.read_text())).replace('"x_hat": [0.0', '"x_hat": [NaN')
+    instance.write_text(text)
+    code, _, err = run(capsys, "solve", str(instance))
+    assert code == 2 and "x_hat" in err
+
+
+def test_missing_file_and_unknown_method(capsys, instance, tmp_path):
+    code, _, err = run(capsys, "solve", str(tmp_path / "none.json"))
+    assert code == 2 and "no such file" in err
+    code, _, err = run(capsys, "solve", str(instance), "--method", "simplex")
+    assert code == 2 and "installed methods" in err and "clarabel" in err
+
+
+def test_export_with_bad_preset_writes_nothing(capsys, tmp_path):
+    target = tmp_path / "out.json"
+    code, _, err = run(capsys, "export-instance", "--preset", "nope", "-o", str(target))
+    assert code == 2 and "preset" in err and not target.exists()
+
+
+def test_methods_lists_every_registered_method(capsys):
+    code, out, _ = run(capsys, "methods", "--json")
+    assert code == 0
+    names = {row["name"] for row in json.loads(out)}
+    assert {"clarabel", "ipopt", "sumt", "osqp", "lda", "lda-paper"} <= names
+
+
+def test_demo_prints_a_summary(capsys):
+    code, out, _ = run(capsys, "demo", "--seed", "1")
+    assert code == 0 and "optimal" in out and "delay rows" in out
