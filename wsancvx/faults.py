@@ -85,3 +85,91 @@ class SensorFaults:
         out = np.array(z, dtype=float, copy=True)
         out[self.mask(scenario, k)] = 0.0
         return out
+
+
+@dataclass(frozen=True)
+class ActuatorFaults:
+    """Actuator failures of Section VI-C (Fig. 7(a)): failed actuators output u_j = 0.
+
+    Attributes
+    ----------
+    n_failed
+        Number of failing actuators n_f, drawn with ``seed`` among those that act on a POI.
+    start
+        First step (1-based) at which they are out of function.
+    actuators
+        Explicit indices (overrides ``n_failed``).
+    seed
+        Seed of the draw.
+    """
+
+    n_failed: int = 0
+    start: int = 1
+    actuators: tuple[int, ...] | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.n_failed < 0:
+            raise ConfigError("n_failed", "must be non-negative")
+        if self.start < 1:
+            raise ConfigError("start", "must be >= 1")
+
+    def failed(self, scenario: Scenario) -> IntArray:
+        """The failing actuators (sorted)."""
+        if self.actuators is not None:
+            chosen = np.asarray(sorted(set(self.actuators)), dtype=np.int64)
+            if chosen.size and (chosen.min() < 0 or chosen.max() >= scenario.n_a):
+                raise ConfigError("actuators", f"indices must lie in [0, {scenario.n_a})")
+            return chosen
+        pool = np.flatnonzero(np.any(scenario.B != 0, axis=0))
+        if self.n_failed > len(pool):
+            raise ConfigError("n_failed", f"only {len(pool)} actuators act on a POI")
+        rng = np.random.default_rng(self.seed)
+        return np.sort(rng.choice(pool, size=self.n_failed, replace=False)).astype(np.int64)
+
+    def apply(self, scenario: Scenario, u: FloatArray, k: int) -> FloatArray:
+        """The outputs the plant receives at step k."""
+        out = np.array(u, dtype=float, copy=True)
+        if k >= self.start:
+            out[self.failed(scenario)] = 0.0
+        return out
+
+
+@dataclass(frozen=True)
+class ModelMismatch:
+    """An inaccurate controller model Ã, B̃ at a model-error index g_d (Fig. 7(b)).
+
+    g_d = Σ|a_ij − ã_ij| + Σ|b_ij − b̃_ij|. The error is spread over the non-zero entries of
+    A and B in proportion to their size, with random signs: ã = a (1 + s ξ), ξ = ±1, and
+    s chosen so that the index equals ``g_d`` exactly. Zero entries stay zero, so the
+    controller keeps the true sparsity (and subsystems).
+
+    Attributes
+    ----------
+    g_d
+        Model-error index.
+    seed
+        Seed of the signs.
+    """
+
+    g_d: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.g_d) or self.g_d < 0:
+            raise ConfigError("g_d", "must be a finite non-negative number")
+
+    def perturb(self, scenario: Scenario) -> tuple[FloatArray, FloatArray]:
+        """Return (Ã, B̃)."""
+        A, B = scenario.A, scenario.B
+        total = float(np.abs(A).sum() + np.abs(B).sum())
+        scale = self.g_d / total if total > 0 else 0.0
+        rng = np.random.default_rng(self.seed)
+        signs_A = rng.choice([-1.0, 1.0], size=A.shape)
+        signs_B = rng.choice([-1.0, 1.0], size=B.shape)
+        return A * (1.0 + scale * signs_A), B * (1.0 + scale * signs_B)
+
+    def index(self, scenario: Scenario) -> float:
+        """The realised g_d (equals ``g_d`` up to rounding)."""
+        A_t, B_t = self.perturb(scenario)
+        return float(np.abs(scenario.A - A_t).sum() + np.abs(scenario.B - B_t).sum())

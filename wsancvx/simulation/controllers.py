@@ -1,0 +1,184 @@
+"""Controllers as plug-ins: one small interface, a registry, and entry points.
+
+A controller receives the step's :class:`StepContext` and returns a :class:`ControlOutput`.
+Built-in names are every installed solution method (``clarabel``, ``ipopt``, ``sumt``,
+``osqp``…, ``lda``, ``lda-paper``), wrapped by :class:`OptimizationController`, and the
+baselines ``gd`` and ``pidnn``. Third-party controllers are added by name with
+:func:`register_controller` or through the ``wsancvx.controllers`` entry-point group, whose
+entries point at a factory ``f(**options) -> Controller``::
+
+    [project.entry-points."wsancvx.controllers"]
+    mine = "my_package.control:MyController"
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.errors import MethodNotFound
+from wsancvx.problem import PrimalProblem
+from wsancvx.result import SolveResult, Status
+from wsancvx.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+ENTRY_POINT_GROUP = "wsancvx.controllers"
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """Everything a controller may use at step k.
+
+    Attributes
+    ----------
+    k
+        Step index (1-based).
+    problem
+        PP(k) after the loop's infeasibility policy (always feasible).
+    raw_problem
+        PP(k) as built (may be infeasible).
+    relaxed_rows
+        POIs whose delay rows the policy relaxed or dropped.
+    x_hat
+        x(k|k).
+    u_prev
+        The controller's previous output u(k−1).
+    scenario
+        The deployment (topology, subsystems).
+    """
+
+    k: int
+    problem: PrimalProblem
+    raw_problem: PrimalProblem
+    relaxed_rows: list[int]
+    x_hat: FloatArray
+    u_prev: FloatArray
+    scenario: Scenario
+
+
+@dataclass
+class ControlOutput:
+    """A controller's answer for one step."""
+
+    u: FloatArray
+    status: str = Status.OPTIMAL.value
+    iterations_outer: int = 0
+    iterations_inner: int = 0
+    messages: int = 0
+    setup_time_s: float = 0.0
+    solve_time_s: float = 0.0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The plug-in interface."""
+
+    name: str
+
+    def reset(self, scenario: Scenario) -> None:
+        """Forget every state before a new run."""
+        ...
+
+    def control(self, context: StepContext) -> ControlOutput:
+        """Return u(k) for the step."""
+        ...
+
+
+class OptimizationController:
+    """Solves PP(k) with a registered method, warm-started from the previous step.
+
+    Parameters
+    ----------
+    method
+        Registry name (see ``wsancvx methods``).
+    **options
+        Options of the method.
+    """
+
+    def __init__(self, method: str, **options: Any) -> None:
+        from wsancvx.solvers import make_method
+
+        self.name = method
+        self._factory = lambda: make_method(method, **options)
+        self._method = self._factory()
+        self._previous: SolveResult | None = None
+
+    def reset(self, scenario: Scenario) -> None:
+        """New method instance (caches and warm starts dropped)."""
+        self._method = self._factory()
+        self._previous = None
+
+    def control(self, context: StepContext) -> ControlOutput:
+        """Solve PP(k); on failure hold zero output and report the status."""
+        result = self._method.solve(context.problem, warm_start=self._previous)
+        self._previous = result if result.u is not None else None
+        u = result.u if result.u is not None else np.zeros(context.problem.n_a)
+        iterations = result.iterations or {}
+        return ControlOutput(
+            u=np.clip(u, context.problem.u_min, context.problem.u_max),
+            status=result.status.value,
+            iterations_outer=int(iterations.get("outer", 0)),
+            iterations_inner=int(iterations.get("inner", 0)),
+            messages=int(result.messages or 0),
+            setup_time_s=result.setup_time_s,
+            solve_time_s=result.solve_time_s,
+            extras={"gap_bound": None if result.certificate is None
+                    else result.certificate.gap_bound,
+                    "max_violation": result.max_violation},
+        )
+
+
+ControllerFactory = Callable[..., Controller]
+_REGISTERED: dict[str, ControllerFactory] = {}
+
+
+def register_controller(name: str, factory: ControllerFactory) -> None:
+    """Make a controller available by name (overrides built-ins of the same name)."""
+    _REGISTERED[name] = factory
+
+
+def _baselines() -> dict[str, ControllerFactory]:
+    from baselines.gd import GradientDescentController
+    from baselines.pidnn import PIDNNController
+
+    return {"gd": GradientDescentController, "pidnn": PIDNNController}
+
+
+def _entry_points() -> dict[str, Callable[[], Any]]:
+    """Entry points by name, not yet loaded (loading imports third-party code)."""
+    return {ep.name: ep.load for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_controllers() -> list[str]:
+    """Every controller name: methods, baselines, entry points, registered ones."""
+    from wsancvx.solvers import available_methods
+
+    names = [*available_methods(), *_baselines(), *_entry_points(), *_REGISTERED]
+    return list(dict.fromkeys(names))
+
+
+def make_controller(name: str, **options: Any) -> Controller:
+    """Build a controller by name."""
+    from wsancvx.solvers import available_methods
+
+    if name in _REGISTERED:
+        return _REGISTERED[name](**options)
+    baselines = _baselines()
+    if name in baselines:
+        return baselines[name](**options)
+    if name in available_methods():
+        return OptimizationController(name, **options)
+    plugins = _entry_points()
+    if name in plugins:
+        factory = plugins[name]()  # load the entry point's object
+        controller: Controller = factory(**options)
+        return controller
+    raise MethodNotFound(
+        f"unknown controller {name!r}; available: {', '.join(available_controllers())}"
+    )

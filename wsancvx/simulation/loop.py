@@ -1,0 +1,309 @@
+"""The closed loop of Fig. 2 and Algorithm 1–2, one record per step.
+
+Timeline of step k (k = 1..steps; x(0) holds the step-1 events):
+
+1. plant: x(k) = A x(k−1) + B u(k−1) + w, w ~ N(0, Q); events scheduled at k perturb x(k);
+2. sensors: z(k) = H x(k) + v, v ~ N(0, R), then the sensor-fault model;
+3. S-A coordination: the estimator gives x(k|k) from z(k) and u(k−1);
+4. events of Definition 3.1 on the estimate; PP(k) from x(k|k), the events and E_res(k),
+   with the controller's model (Ã, B̃ under model mismatch);
+5. infeasible PP(k): the named policy (``relax`` each unmeetable delay row to the smallest
+   delay its actuators can achieve, or ``drop`` it), counted in the record;
+6. the controller's u(k), projected onto the admissible box (bounds and energy), then the
+   actuator-fault model;
+7. energy: E_j(k) = Δ k_p u_j(k)²; ``battery`` mode: E_res(k+1) = E_res(k) − E_j(k),
+   ``per-step`` mode: E_res(k+1) = E0.
+
+The same scenario, configuration and seed give the same trajectory.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.builder import EventTracker, build_problem, relax_infeasible_rows
+from wsancvx.errors import ConfigError
+from wsancvx.estimation import make_estimator
+from wsancvx.faults import ActuatorFaults, ModelMismatch, SensorFaults
+from wsancvx.problem import PrimalProblem
+from wsancvx.scenario import Scenario
+from wsancvx.sensing import measure
+from wsancvx.simulation.controllers import Controller, StepContext, make_controller
+from wsancvx.simulation.events import EventSchedule, event_pattern
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """What to run on a scenario.
+
+    Attributes
+    ----------
+    steps
+        Number of control steps.
+    controller, controller_options
+        Controller name (see :func:`available_controllers`) and its options.
+    estimator, estimator_options
+        ``"fkf"``, ``"ckf"`` or ``"true"`` (x(k|k) = x(k), for tests of the control layer).
+    events
+        Pattern name (``parallel``, ``sequential``, ``sequential-late``, ``random``,
+        ``none``) or an :class:`EventSchedule`.
+    p_e
+        Event probability of the ``random`` pattern.
+    event_mode, event_value
+        How an event perturbs a state (see :mod:`wsancvx.simulation.events`).
+    sensor_faults, actuator_faults, model_mismatch
+        Fault models (none by default).
+    infeasible_policy
+        ``"relax"`` (default) or ``"drop"``.
+    seed
+        Seed of the noise and random events; ``None`` uses the scenario's seed.
+    process_noise
+        Whether w(k) is drawn (off gives a deterministic plant).
+    """
+
+    steps: int = 50
+    controller: str = "lda"
+    controller_options: dict[str, Any] = field(default_factory=dict)
+    estimator: str = "fkf"
+    estimator_options: dict[str, Any] = field(default_factory=dict)
+    events: str | EventSchedule = "parallel"
+    p_e: float = 1.0
+    event_mode: str = "set"
+    event_value: float = 0.0
+    sensor_faults: SensorFaults | None = None
+    actuator_faults: ActuatorFaults | None = None
+    model_mismatch: ModelMismatch | None = None
+    infeasible_policy: str = "relax"
+    seed: int | None = None
+    process_noise: bool = True
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise ConfigError("steps", "must be >= 1")
+        if self.infeasible_policy not in ("relax", "drop"):
+            raise ConfigError("infeasible_policy", "must be 'relax' or 'drop'")
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description (stored with the records)."""
+        out = asdict(self)
+        if isinstance(self.events, EventSchedule):
+            out["events"] = self.events.name
+        return {k: (str(v) if not isinstance(v, int | float | str | bool | type(None) | dict)
+                    else v) for k, v in out.items()}
+
+
+class _TrueState:
+    """x(k|k) = x(k): isolates the control layer from estimation."""
+
+    name = "true"
+
+    def __init__(self, x0: FloatArray) -> None:
+        self.x_hat = x0
+
+    def observe(self, x: FloatArray) -> FloatArray:
+        self.x_hat = x.copy()
+        return self.x_hat
+
+
+@dataclass
+class SimulationResult:
+    """Records of a run: one row per step, plus the run's metadata."""
+
+    records: list[dict[str, Any]]
+    scenario_seed: int
+    config: dict[str, Any]
+    x_star: FloatArray
+    band: float
+    controllable: NDArray[np.bool_]
+    wall_time_s: float
+
+    def frame(self) -> Any:
+        """The records as a tidy pandas DataFrame (array columns hold lists)."""
+        import pandas as pd
+
+        frame = pd.DataFrame.from_records(self.records)
+        frame.attrs["config"] = self.config
+        frame.attrs["scenario_seed"] = self.scenario_seed
+        return frame
+
+    def to_parquet(self, path: str) -> None:
+        """Write the records as parquet (pandas + pyarrow)."""
+        self.frame().to_parquet(path, index=False)
+
+    def history(self, column: str) -> FloatArray:
+        """Stack an array column into a (steps, n) array."""
+        return np.asarray([row[column] for row in self.records], dtype=np.float64)
+
+    def actuation_delays(self) -> list[dict[str, int | None]]:
+        """Definition 3.2 measured on the estimates: steps out of band after each onset."""
+        x_hat = self.history("x_hat")
+        outside = np.abs(x_hat - self.x_star) > self.band
+        delays: list[dict[str, int | None]] = []
+        previously_inside = np.ones(outside.shape[1], dtype=bool)
+        for k, row in enumerate(outside, start=1):
+            for poi in np.flatnonzero(row & previously_inside):
+                back = np.flatnonzero(~outside[k:, poi])
+                resolved = int(k + back[0] + 1) if len(back) else None
+                delays.append({"poi": int(poi), "onset": k, "resolved": resolved,
+                               "delay": None if resolved is None else resolved - k})
+            previously_inside = ~row
+        return delays
+
+    def summary(self) -> dict[str, Any]:
+        """J_a, steps to meet the requirement, energy used, iterations and messages."""
+        J = np.array([row["J"] for row in self.records])
+        x = self.history("x")
+        inside = np.abs(x - self.x_star) <= self.band
+        met = np.flatnonzero(np.all(inside[:, self.controllable], axis=1))
+        delays = [d["delay"] for d in self.actuation_delays() if d["delay"] is not None]
+        per_step = {name: float(np.mean([row[name] for row in self.records]))
+                    for name in ("iterations_outer", "iterations_inner", "messages")}
+        J1 = np.array([row["J1"] for row in self.records])
+        return {
+            "controller": self.config["controller"],
+            "estimator": self.config["estimator"],
+            "steps": len(self.records),
+            "J_a": float(J.mean()),
+            "J_final": float(J[-1]),
+            "requirement_met_step": int(met[0] + 1) if len(met) else None,
+            "settling_step": settling_step(J1),
+            "in_band_fraction_last10": float(inside[-10:, self.controllable].mean())
+            if self.controllable.any() else None,
+            "mean_actuation_delay": float(np.mean(delays)) if delays else None,
+            "energy_used_J": float(sum(row["energy_step"] for row in self.records)),
+            "relaxed_rows": int(sum(row["relaxed_rows"] for row in self.records)),
+            "outer_per_step": per_step["iterations_outer"],
+            "inner_per_step": per_step["iterations_inner"],
+            "messages_per_step": per_step["messages"],
+            "statuses": sorted({row["status"] for row in self.records}),
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def settling_step(values: FloatArray, tolerance: float = 0.1, tail: int = 10) -> int:
+    """First step after which ``values`` stay within ``tolerance`` (relative) of their final
+    level (the mean of the last ``tail`` steps): the error convergence speed of Fig. 6."""
+    final = float(np.mean(values[-tail:]))
+    outside = np.abs(values - final) > tolerance * max(abs(final), 1e-12)
+    late = np.flatnonzero(outside)
+    return int(late[-1] + 2) if len(late) else 1
+
+
+def project_admissible(problem: PrimalProblem, u: Any) -> FloatArray:
+    """Clip outputs into the bounds and the energy rows (|u_j| <= sqrt(E_res_j / Δ k_p))."""
+    radius = problem.energy_radius
+    lo = np.maximum(problem.u_min, -radius)
+    hi = np.minimum(problem.u_max, radius)
+    return np.clip(np.asarray(u, dtype=float), lo, np.maximum(lo, hi))
+
+
+def _schedule(scenario: Scenario, config: SimulationConfig, seed: int) -> EventSchedule:
+    if isinstance(config.events, EventSchedule):
+        return config.events
+    return event_pattern(config.events, scenario.n_p, p_e=config.p_e, seed=seed,
+                         mode=config.event_mode, value=config.event_value)  # type: ignore[arg-type]
+
+
+def simulate(
+    scenario: Scenario,
+    config: SimulationConfig | None = None,
+    controller: Controller | None = None,
+    progress: bool = False,
+) -> SimulationResult:
+    """Run the closed loop.
+
+    Parameters
+    ----------
+    scenario
+        The deployment.
+    config
+        What to run (defaults: 50 steps, ``lda``, ``fkf``, parallel events).
+    controller
+        A controller instance to use instead of ``config.controller`` (plug-ins).
+    progress
+        Show a progress bar (tqdm).
+    """
+    config = config or SimulationConfig()
+    cfg = scenario.config
+    seed = scenario.seed if config.seed is None else config.seed
+    rng = np.random.default_rng(seed)
+    schedule = _schedule(scenario, config, seed)
+    controller = controller or make_controller(config.controller, **config.controller_options)
+    controller.reset(scenario)
+    A_model, B_model = (config.model_mismatch.perturb(scenario) if config.model_mismatch
+                        else (scenario.A, scenario.B))
+    x = schedule.initial_state(scenario.x_star)
+    truth: _TrueState | None = None
+    if config.estimator == "true":
+        truth = _TrueState(x.copy())
+    else:
+        estimator = make_estimator(config.estimator, scenario,
+                                   **{"x0": x.copy(), **config.estimator_options})
+    tracker = EventTracker(scenario.x_star, cfg.band)
+    energy = np.full(scenario.n_a, cfg.E0)
+    u_prev = np.zeros(scenario.n_a)
+    q_std = np.sqrt(cfg.q_var) if config.process_noise else 0.0
+    controllable = np.any(scenario.B != 0, axis=1)
+    records: list[dict[str, Any]] = []
+    steps = range(1, config.steps + 1)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=f"simulate {config.controller}", unit="step")  # type: ignore
+    start = time.perf_counter()
+    for k in steps:
+        x = scenario.A @ x + scenario.B @ u_prev + q_std * rng.standard_normal(scenario.n_p)
+        if k > 1:
+            x = schedule.apply(x, k)
+        z = measure(scenario, x, rng)
+        if config.sensor_faults is not None:
+            z = config.sensor_faults.apply(scenario, z, k)
+        if truth is not None:
+            x_hat, isolated = truth.observe(x), 0
+        else:
+            estimate = estimator.step(z, u_prev)
+            x_hat, isolated = estimate.x_hat, len(estimate.isolated)
+        onset, active = tracker.update(x_hat)
+        raw = build_problem(scenario, x_hat, energy, onset, active, A=A_model, B=B_model)
+        problem, relaxed = relax_infeasible_rows(raw, config.infeasible_policy)
+        context = StepContext(k, problem, raw, relaxed, x_hat, u_prev, scenario)
+        output = controller.control(context)
+        u = project_admissible(problem, output.u)
+        if config.actuator_faults is not None:
+            u = config.actuator_faults.apply(scenario, u, k)
+        spent = problem.energy_weight * u**2
+        J1 = float(np.sum((scenario.A @ x + scenario.B @ u - scenario.x_star) ** 2))
+        J2 = float(cfg.alpha * spent.sum())
+        records.append({
+            "k": k, "J": J1 + J2, "J1": J1, "J2": J2, "J_model": problem.objective(u),
+            "status": output.status, "iterations_outer": output.iterations_outer,
+            "iterations_inner": output.iterations_inner, "messages": output.messages,
+            "setup_time_s": output.setup_time_s, "solve_time_s": output.solve_time_s,
+            "n_delay_rows": raw.m_delay, "relaxed_rows": len(relaxed),
+            "relaxed_pois": list(relaxed), "n_onsets": int(onset.sum()),
+            "n_active_events": int(active.sum()), "energy_step": float(spent.sum()),
+            "E_res_min": float(energy.min()), "isolated": isolated,
+            "estimation_rmse": float(np.sqrt(np.mean((x_hat - x) ** 2))),
+            "in_band": int(np.sum(np.abs(x - scenario.x_star) <= cfg.band)),
+            "x": x.tolist(), "x_hat": np.asarray(x_hat).tolist(), "u": u.tolist(),
+            "E_res": energy.tolist(),
+        })
+        if cfg.energy_mode == "battery":
+            energy = np.maximum(energy - spent, 0.0)
+        u_prev = u
+    return SimulationResult(
+        records=records,
+        scenario_seed=scenario.seed,
+        config=config.describe(),
+        x_star=scenario.x_star,
+        band=cfg.band,
+        controllable=controllable,
+        wall_time_s=time.perf_counter() - start,
+    )
