@@ -1,0 +1,112 @@
+"""Executors for cells: serial, local processes, and Dask distributed.
+
+``run_cells`` computes only the cells missing from the store, saves each one as soon as it
+finishes (in the submitting process, so remote workers need no shared disk) and returns the
+rows of every requested cell in the order given. With ``executor="dask"`` it connects to
+``scheduler`` (an existing cluster's address) or, without one, starts a LocalCluster.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from typing import Any
+
+from comparisons.store import Cell, ResultStore, Row, run_cell
+from wsancvx.errors import WsancvxError
+
+EXECUTORS = ("serial", "processes", "dask")
+
+
+def _progress(total: int, desc: str, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="cell", disable=not enabled or total == 0)
+
+
+def run_cells(
+    cells: Sequence[Cell],
+    store: ResultStore,
+    executor: str = "serial",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[Row]:
+    """Compute the missing cells and return the rows of all of them, in order.
+
+    Parameters
+    ----------
+    cells
+        The cells of a suite.
+    store
+        Where cells are cached.
+    executor
+        ``serial``, ``processes`` or ``dask``.
+    scheduler
+        Address of an existing Dask scheduler (implies ``executor="dask"``).
+    workers
+        Number of local worker processes (processes / LocalCluster).
+    progress
+        Show a progress bar.
+    """
+    if scheduler:
+        executor = "dask"
+    if executor not in EXECUTORS:
+        raise WsancvxError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
+    unique = list({cell.id: cell for cell in cells}.values())
+    missing = [cell for cell in unique if not store.has(cell)]
+    desc = f"{cells[0].suite if cells else ''} ({len(unique) - len(missing)} cached)"
+    bar = _progress(len(missing), desc, progress)
+    try:
+        if executor == "serial":
+            for cell in missing:
+                store.save(cell, run_cell(cell.func, cell.args))
+                bar.update()
+        elif executor == "processes":
+            _run_processes(missing, store, workers, bar)
+        else:
+            _run_dask(missing, store, scheduler, workers, bar)
+    finally:
+        bar.close()
+    return [row for cell in cells for row in store.load(cell)]
+
+
+def _run_processes(cells: list[Cell], store: ResultStore, workers: int | None,
+                   bar: Any) -> None:
+    if not cells:
+        return
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+        futures = {pool.submit(run_cell, cell.func, cell.args): cell for cell in cells}
+        for future in as_completed(futures):
+            store.save(futures[future], future.result())
+            bar.update()
+
+
+@contextmanager
+def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A client to ``scheduler``, or to a LocalCluster started (and stopped) here."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                      processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _run_dask(cells: list[Cell], store: ResultStore, scheduler: str | None,
+              workers: int | None, bar: Any) -> None:
+    if not cells:
+        return
+    from dask.distributed import as_completed as dask_completed
+
+    with dask_client(scheduler, workers) as client:
+        futures = {client.submit(run_cell, cell.func, cell.args, pure=False, key=cell.id): cell
+                   for cell in cells}
+        for future in dask_completed(futures):
+            store.save(futures[future], future.result())
+            bar.update()

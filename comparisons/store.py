@@ -1,0 +1,186 @@
+"""Results store: cached cells, atomic writes, one tidy parquet table per suite.
+
+A *cell* is the unit of work of a suite: a function named ``"module:function"`` called with
+JSON-able keyword arguments, returning a list of rows (dicts). A cell's identity is a hash of
+its suite, function and arguments; its rows are cached as one JSON file written through a
+temporary file and a rename, so a run that is interrupted keeps every cell it finished and a
+rerun computes only the missing ones. Every row carries the environment it was computed in
+(package and solver versions, CPU, BLAS, git commit) and the cell's seed where it has one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from functools import cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+Row = dict[str, Any]
+PACKAGES = ("wsancvx", "numpy", "scipy", "cvxpy", "clarabel", "casadi", "osqp", "qpsolvers",
+            "pandas", "pyarrow", "dask", "distributed")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work: ``func(**args)`` returning rows.
+
+    Attributes
+    ----------
+    suite
+        Suite name (``gap``, ``scaling``, ``paper``…).
+    func
+        ``"module:function"``, importable in the workers.
+    args
+        JSON-able keyword arguments; together with ``suite`` and ``func`` they identify the
+        cell in the cache.
+    """
+
+    suite: str
+    func: str
+    args: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def id(self) -> str:
+        """Stable identifier (hash of suite, function and arguments)."""
+        text = json.dumps({"suite": self.suite, "func": self.func, "args": self.args},
+                          sort_keys=True, default=str)
+        return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def run_cell(func: str, args: dict[str, Any]) -> list[Row]:
+    """Import and call a cell's function (this is what an executor runs remotely)."""
+    module_name, function_name = func.split(":")
+    function = getattr(importlib.import_module(module_name), function_name)
+    rows = function(**args)
+    return [dict(row) for row in rows]
+
+
+@cache
+def environment() -> dict[str, str]:
+    """Versions, CPU, BLAS and git commit of this process (cached)."""
+    env = {"python": platform.python_version(), "platform": platform.platform(),
+           "cpu": _cpu_name(), "cores": str(os.cpu_count()), "blas": _blas(),
+           "git_commit": _git_commit()}
+    for package in PACKAGES:
+        try:
+            env[f"version_{package}"] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            env[f"version_{package}"] = "not installed"
+    return env
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _blas() -> str:
+    try:
+        from threadpoolctl import threadpool_info
+
+        info = [f"{p.get('internal_api')} {p.get('version')} ({p.get('num_threads')} threads)"
+                for p in threadpool_info() if p.get("user_api") == "blas"]
+        if info:
+            return "; ".join(info)
+    except ImportError:
+        pass
+    import numpy as np
+
+    config = np.show_config(mode="dicts")  # type: ignore[call-arg]
+    blas = config.get("Build Dependencies", {}).get("blas", {})
+    return f"{blas.get('name', 'unknown')} {blas.get('version', '')}".strip()
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write bytes through a temporary sibling and a rename (no half-written files)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(data)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+class ResultStore:
+    """Cached cells under ``root/cache/<suite>/<cell id>.json``; suite tables as parquet.
+
+    Parameters
+    ----------
+    root
+        Results folder (``results/`` by default).
+    """
+
+    def __init__(self, root: str | Path = "results") -> None:
+        self.root = Path(root)
+
+    def _path(self, cell: Cell) -> Path:
+        return self.root / "cache" / cell.suite / f"{cell.id}.json"
+
+    def has(self, cell: Cell) -> bool:
+        """Whether the cell's rows are cached."""
+        return self._path(cell).is_file()
+
+    def load(self, cell: Cell) -> list[Row]:
+        """The cell's cached rows."""
+        payload = json.loads(self._path(cell).read_text())
+        rows: list[Row] = payload["rows"]
+        return rows
+
+    def save(self, cell: Cell, rows: Iterable[Row]) -> list[Row]:
+        """Cache a cell's rows (with the environment and cell identity) atomically."""
+        env = environment()
+        stamped = [{**row, "cell_id": cell.id, "suite": cell.suite, **env} for row in rows]
+        payload = {"cell": {"suite": cell.suite, "func": cell.func, "args": cell.args},
+                   "rows": stamped}
+        write_atomic(self._path(cell), json.dumps(payload, default=_jsonable).encode())
+        return stamped
+
+    def write_table(self, suite: str, rows: list[Row]) -> Path:
+        """Write the suite's tidy table to ``root/<suite>.parquet`` atomically."""
+        import pandas as pd
+
+        path = self.root / f"{suite}.parquet"
+        frame = pd.DataFrame.from_records(rows)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        os.close(handle)
+        try:
+            frame.to_parquet(temporary, index=False)
+            os.replace(temporary, path)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+        return path
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON fallback for numpy scalars and arrays."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)
