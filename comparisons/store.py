@@ -89,6 +89,8 @@ def _cpu_name() -> str:
 
 
 def _blas() -> str:
+    import numpy as np  # loads the BLAS that threadpoolctl then reports
+
     try:
         from threadpoolctl import threadpool_info
 
@@ -98,8 +100,6 @@ def _blas() -> str:
             return "; ".join(info)
     except ImportError:
         pass
-    import numpy as np
-
     config = np.show_config(mode="dicts")  # type: ignore[call-arg]
     blas = config.get("Build Dependencies", {}).get("blas", {})
     return f"{blas.get('name', 'unknown')} {blas.get('version', '')}".strip()
