@@ -327,7 +327,8 @@ def _prepare(problem: PrimalProblem, slots: DelaySlots) -> _Barrier:
     # slack parameters are set so that their terms are log(1) = 0 at the fixed value.
     lo_p = np.where(free, lo_barrier, start - 1.0)
     hi_p = np.where(free, problem.u_max, start + 1.0)
-    inv_r2 = np.where(free, 1.0 / np.maximum(radius, 1e-300) ** 2, 0.0)
+    inv_r2 = np.zeros(problem.n_a)
+    inv_r2[free] = 1.0 / radius[free] ** 2  # free outputs have R_j > max(u_min_j, -R_j)
     scale = objective_scale(problem)
     p_base = np.concatenate([CasadiPP.parameters(problem, slots, scale), [0.0], lo_p, hi_p,
                              inv_r2])
