@@ -1,0 +1,115 @@
+"""Shared pieces of the paper-figure scripts: settings, cells, tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from comparisons.store import Cell, ResultStore
+
+SUITE = "paper"
+#: The paper assumes observable, controllable networks; ``covered`` deployments are.
+DEPLOYMENT = {"deployment": "covered"}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Run lengths of a mode."""
+
+    steps: int
+    seeds: tuple[int, ...]
+
+
+QUICK = Settings(steps=20, seeds=(0,))
+FULL = Settings(steps=50, seeds=(0, 1, 2))
+
+
+def settings(quick: bool) -> Settings:
+    """Quick or full settings."""
+    return QUICK if quick else FULL
+
+
+def lda_controller() -> str:
+    """The paper's method if installed, else the certified reference (said in captions)."""
+    from wsancvx.solvers import available_methods
+
+    return "lda" if "lda" in available_methods() else "clarabel"
+
+
+def loop_cell(label: str, seed: int, steps: int, controller: str, **kwargs: Any) -> Cell:
+    """A closed-loop cell (see :func:`comparisons.paper.runs.closed_loop`)."""
+    kwargs.setdefault("overrides", DEPLOYMENT)
+    return Cell(SUITE, "comparisons.paper.runs:closed_loop",
+                {"label": label, "seed": seed, "steps": steps, "controller": controller,
+                 **kwargs})
+
+
+def frame(rows: Sequence[dict[str, Any]]) -> Any:
+    """Rows as a DataFrame."""
+    import pandas as pd
+
+    return pd.DataFrame.from_records(list(rows))
+
+
+def markdown_table(table: Any, floatfmt: str = ".4g") -> str:
+    """A DataFrame as a Markdown table (no extra dependency)."""
+    columns = [str(c) for c in table.columns]
+    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
+    for values in table.itertuples(index=False):
+        cells = [format(v, floatfmt) if isinstance(v, float) else str(v) for v in values]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_table(table: Any, out_dir: Path, name: str) -> str:
+    """Write CSV and Markdown; return the Markdown."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out_dir / f"{name}.csv", index=False)
+    text = markdown_table(table)
+    (out_dir / f"{name}.md").write_text(text + "\n")
+    return text
+
+
+def save_figure(figure: Any, out_dir: Path, name: str) -> str:
+    """Save PNG and PDF; return the PNG's file name."""
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    for suffix in ("png", "pdf"):
+        figure.savefig(out_dir / f"{name}.{suffix}", dpi=130)
+    plt.close(figure)
+    return f"{name}.png"
+
+
+def axes(ncols: int = 1, width: float = 5.0) -> tuple[Any, Any]:
+    """A figure with ``ncols`` side-by-side axes (Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, ncols, figsize=(width * ncols, 3.6), squeeze=False)
+    return fig, ax[0]
+
+
+def mean_by(table: Any, keys: list[str], value: str) -> Any:
+    """Mean of ``value`` over seeds for each key combination."""
+    return table.groupby(keys, as_index=False)[value].mean()
+
+
+def standalone(name: str, cells: Callable[[bool], list[Cell]],
+               finish: Callable[[list[dict[str, Any]], bool, Path], str]) -> None:
+    """``python -m comparisons.paper.figN [--quick]``: compute (cached) and draw one figure."""
+    from comparisons.executors import run_cells
+
+    parser = argparse.ArgumentParser(description=f"Reproduce the paper's {name}.")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--results", default="results")
+    args = parser.parse_args()
+    store = ResultStore(args.results)
+    rows = run_cells(cells(args.quick), store)
+    print(finish(rows, args.quick, Path(args.results) / "paper"))

@@ -1,0 +1,91 @@
+"""Fig. 4: parallel, sequential and random events handled by LDA.
+
+(a) J(k) under parallel events (Case 1); (b) J(k) for Cases 1–3; (c) the outer iterations
+n_λ(k) and the total inner iterations n_u(k) per step (Case 1); (d) J_a against the event
+probability p_e on the n_a = n_s = n_p = 100 preset, with the outer iterations per step.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from comparisons.paper.common import (
+    DEPLOYMENT,
+    axes,
+    frame,
+    lda_controller,
+    loop_cell,
+    mean_by,
+    save_figure,
+    settings,
+    standalone,
+    write_table,
+)
+from comparisons.store import Cell
+
+CASES = {"Case 1 (parallel)": "parallel", "Case 2 (k = 1, 3, 5)": "sequential",
+         "Case 3 (k = 1, 20, 40)": "sequential-late"}
+P_E = (0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def cells(quick: bool) -> list[Cell]:
+    """Three event cases and five event probabilities, per seed."""
+    s = settings(quick)
+    controller = lda_controller()
+    out = []
+    for seed in s.seeds:
+        for label, events in CASES.items():
+            steps = max(s.steps, 45) if events == "sequential-late" else s.steps
+            out.append(loop_cell(label, seed, steps, controller, events=events))
+        for p_e in P_E:
+            out.append(loop_cell(f"p_e = {p_e}", seed, s.steps, controller,
+                                 preset_name="random-events", events="random", p_e=p_e,
+                                 overrides=DEPLOYMENT))
+    return out
+
+
+def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
+    """Draw Fig. 4 and write its tables."""
+    table = frame(rows)
+    cases = table[table["label"].isin(list(CASES))]
+    random = table[~table["label"].isin(list(CASES))].copy()
+    fig, ax = axes(4, width=4.2)
+    case1 = mean_by(cases[cases["label"] == next(iter(CASES))], ["k"], "J")
+    ax[0].plot(case1["k"], case1["J"], marker=".")
+    ax[0].set(title="(a) parallel events", xlabel="step k", ylabel="J(k)", yscale="log")
+    for label in CASES:
+        curve = mean_by(cases[cases["label"] == label], ["k"], "J")
+        ax[1].plot(curve["k"], curve["J"], label=label)
+    ax[1].set(title="(b) sequential events", xlabel="step k", ylabel="J(k)", yscale="log")
+    ax[1].legend(fontsize=7)
+    first = cases[cases["label"] == next(iter(CASES))]
+    for column, label in (("iterations_outer", "n_λ(k) outer"),
+                          ("iterations_inner", "n_u(k) inner (total)")):
+        curve = mean_by(first, ["k"], column)
+        ax[2].plot(curve["k"], curve[column], marker=".", label=label)
+    ax[2].set(title="(c) LDA iterations per step", xlabel="step k", yscale="symlog")
+    ax[2].legend(fontsize=7)
+    random["p_e"] = random["label"].str.replace("p_e = ", "").astype(float)
+    by_p = random.groupby("p_e", as_index=False).agg(J_a=("J", "mean"),
+                                                     outer=("iterations_outer", "mean"))
+    ax[3].plot(by_p["p_e"], by_p["J_a"], marker="o", label="J_a")
+    ax[3].set(title="(d) random events (n = 100)", xlabel="p_e", ylabel="J_a")
+    twin = ax[3].twinx()
+    twin.plot(by_p["p_e"], by_p["outer"], marker="s", color="tab:red", label="outer / step")
+    twin.set_ylabel("outer iterations per step")
+    png = save_figure(fig, out_dir, "fig4")
+    summary = cases.groupby("label", as_index=False).agg(
+        J_a=("J", "mean"), J_first=("J", "first"), J_last=("J", "last"),
+        outer_max_after_first=("iterations_outer", lambda s: s.iloc[1:].max()),
+        outer_first=("iterations_outer", "first"), inner_first=("iterations_inner", "first"),
+    )
+    text = write_table(summary, out_dir, "fig4_cases")
+    text_random = write_table(by_p, out_dir, "fig4_random")
+    controller = str(table["controller"].iloc[0])
+    return (f"### Fig. 4 — events handled by {controller}\n\n![Fig. 4](paper/{png})\n\n"
+            f"{text}\n\nRandom events (n_a = n_s = n_p = 100):\n\n{text_random}\n")
+
+
+if __name__ == "__main__":
+    standalone("Fig. 4", cells, finish)

@@ -1,0 +1,56 @@
+"""Fig. 5: estimation RMSE of FKF and CKF, (a) normal, (b) with faulty sensor readings.
+
+Both filters run on the same open-loop plant run; faults are those of Section VI-B
+(5 sensors read z = 0 at k = 2–7, 25, 35). FKF isolates with its χ² detector, CKF does not.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from comparisons.paper.common import (
+    DEPLOYMENT,
+    SUITE,
+    axes,
+    frame,
+    save_figure,
+    settings,
+    standalone,
+    write_table,
+)
+from comparisons.store import Cell
+
+
+def cells(quick: bool) -> list[Cell]:
+    """Normal and faulty runs per seed (40 steps so that k = 25 and 35 are included)."""
+    s = settings(quick)
+    return [Cell(SUITE, "comparisons.paper.runs:estimation",
+                 {"label": "faults" if faults else "normal", "seed": seed,
+                  "steps": max(s.steps, 40), "faults": faults, "overrides": DEPLOYMENT})
+            for seed in s.seeds for faults in (False, True)]
+
+
+def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
+    """Draw Fig. 5 and write its per-step table."""
+    table = frame(rows)
+    fig, ax = axes(2)
+    for panel, (label, title) in enumerate((("normal", "(a) normal conditions"),
+                                            ("faults", "(b) faulty sensor readings"))):
+        part = table[table["label"] == label].groupby("k", as_index=False)[
+            ["rmse_fkf", "rmse_ckf"]].mean()
+        ax[panel].plot(part["k"], part["rmse_ckf"], label="CKF", marker="x")
+        ax[panel].plot(part["k"], part["rmse_fkf"], label="FKF (χ² isolation)", marker=".")
+        ax[panel].set(title=title, xlabel="step k", ylabel="RMSE (°C)")
+        ax[panel].legend(fontsize=8)
+    png = save_figure(fig, out_dir, "fig5")
+    summary = table.groupby("label", as_index=False)[["rmse_fkf", "rmse_ckf"]].mean()
+    summary["ckf_over_fkf"] = summary["rmse_ckf"] / summary["rmse_fkf"]
+    per_step = table.groupby(["label", "k"], as_index=False)[["rmse_fkf", "rmse_ckf"]].mean()
+    write_table(per_step, out_dir, "fig5_per_step")
+    text = write_table(summary, out_dir, "fig5")
+    return f"### Fig. 5 — FKF against CKF\n\n![Fig. 5](paper/{png})\n\n{text}\n"
+
+
+if __name__ == "__main__":
+    standalone("Fig. 5", cells, finish)
