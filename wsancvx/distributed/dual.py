@@ -1,0 +1,476 @@
+"""The engineered distributed dual method (``lda``), batched over subsystems.
+
+What each actuator j of subsystem i holds: its column b_j of B_i and the row b_j'B_i of the
+Gram matrix, q_j = b_j'(A x̂ - x*) on the POIs it reaches, its box (bounds, energy row, the
+lower bounds implied by its delay rows), and the delay rows it appears in. Delay rows are
+used in normalised form ĝ_r(u) = Σ_j ĉ_rj / u_j² - 1 with ĉ_rj = coef_rj / (T_th - T_d).
+
+* A row with one actuator is the bound u_j >= sqrt(ĉ_rj): a local constraint, no multiplier
+  to iterate on (it is recovered from the bound at the end). So are the energy rows
+  (|u_j| <= sqrt(E_res_j / (Δ k_p))).
+* **Inner layer** (per inner iteration, all actuators in parallel): actuator j minimises
+  exactly, over its box, its local model of the Lagrangian with the others' last received
+  outputs, D_j v² + β_j v + μ_j / v² with μ_j = Σ_r λ_r ĉ_rj (a scalar Newton solve, which
+  is monotone from the left because the derivative is concave), then sends v to its peers.
+  D_j = P_jj gives parallel exact coordinate minimisation (a contraction when P = B_i'B_i +
+  α Δ k_p I is strictly diagonally dominant, which α Δ k_p = 100 makes it on Table I);
+  otherwise D_j is the Gershgorin bound and the step is a majorise-minimise step.
+* **Outer layer** (per outer iteration): each member sends the head of its subsystem a
+  bundle (its row terms ĉ_rj / u_j², the curvature of its local Lagrangian, its bound
+  status and gradient, and its shares of J and of the dual bound); the head forms the dual
+  gradient ĝ and the dual Hessian -J_F H_FF⁻¹ J_F' of the current piece, and takes a
+  Levenberg–Marquardt-regularised projected Newton step on λ >= 0 (a bound-constrained QP of
+  the size of the subsystem's rows), accepted when the dual bound does not decrease
+  (trust-region update of the regularisation). When the model is flat (bound-pinned outputs)
+  the step is extended to the first breakpoint where a pinned output is released.
+* **Stopping rule**: the head certifies its subsystem from the shares:
+  relative violation max_r ĝ_r and relative gap (J_i - R_i) / max(1, J_i), where
+  R_i = L_i(u, λ) - Σ_j max(∂_j L (u_j - lo_j), ∂_j L (u_j - hi_j)) is the Frank–Wolfe lower
+  bound of :mod:`wsancvx.result` restricted to the subsystem.
+
+Every message goes through a :class:`~wsancvx.distributed.channel.Channel` and is counted in
+the :class:`~wsancvx.distributed.ledger.Ledger` as it is sent and delivered.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.distributed.channel import Channel
+from wsancvx.distributed.layout import Layout, SizeClass
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+#: Floats in a member's outer bundle besides its row terms: curvature, gradient, bound
+#: status, share of J, share of the dual bound.
+BUNDLE_FIXED_FLOATS = 5
+
+
+@dataclass
+class Settings:
+    """Numerical settings of the engineered method (see :class:`~wsancvx.solvers.lda.LDAMethod`)."""
+
+    tol_gap: float = 1e-9
+    tol_violation: float = 1e-9
+    tol_inner: float = 1e-12
+    max_outer: int = 100
+    max_inner: int = 300
+    rho0: float = 1e-2
+
+
+@dataclass
+class ClassStep:
+    """One size class at one control step: data, state and counters (S subsystems)."""
+
+    cls: SizeClass
+    lo: FloatArray
+    hi: FloatArray
+    q: FloatArray
+    cc: FloatArray
+    C: FloatArray  # (S, m, n) normalised coefficients of the multi-actuator rows
+    rmask: BoolArray  # (S, m)
+    row_index: IntArray  # (S, m) index into problem.delay rows, -1 for padding
+    lam: FloatArray  # (S, m) the head's multipliers
+    u: FloatArray  # (S, n)
+    # counters (S, n) of the ledger, and (S,) iteration counts
+    sent_msg: dict[str, IntArray] = field(default_factory=dict)
+    sent_flt: dict[str, IntArray] = field(default_factory=dict)
+    recv_msg: dict[str, IntArray] = field(default_factory=dict)
+    recv_flt: dict[str, IntArray] = field(default_factory=dict)
+    outer: IntArray = field(init=False)
+    inner: IntArray = field(init=False)
+    done: BoolArray = field(init=False)
+    gap: FloatArray = field(init=False)
+    viol: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        S, n = self.u.shape
+        for phase in ("setup", "inner", "outer"):
+            for store in (self.sent_msg, self.sent_flt, self.recv_msg, self.recv_flt):
+                store[phase] = np.zeros((S, n), dtype=np.int64)
+        self.outer = np.zeros(S, dtype=np.int64)
+        self.inner = np.zeros(S, dtype=np.int64)
+        self.done = np.zeros(S, dtype=bool)
+        self.gap = np.full(S, np.inf)
+        self.viol = np.full(S, np.inf)
+
+    @property
+    def m(self) -> int:
+        """Padded number of rows."""
+        return int(self.C.shape[1])
+
+    @property
+    def in_row(self) -> BoolArray:
+        """Actuators that appear in a multi-actuator row (S, n)."""
+        return np.any(self.C > 0, axis=1)
+
+    @property
+    def rows_per_actuator(self) -> IntArray:
+        """|rows of j|: how many row terms j puts in its bundle (S, n)."""
+        return np.sum(self.C > 0, axis=1).astype(np.int64)
+
+
+# ------------------------------------------------------------------ local computations
+def local_argmin(
+    a: FloatArray, beta: FloatArray, mu: FloatArray, lo: FloatArray, hi: FloatArray,
+    start: FloatArray,
+) -> FloatArray:
+    """argmin over [lo, hi] of a v² + β v + μ / v² (a > 0, μ >= 0), elementwise.
+
+    For μ > 0 (then lo > 0) the derivative 2 a v + β - 2 μ / v³ is increasing and concave, so
+    Newton's method from any start lands left of the root after one step and then increases
+    monotonically to it.
+    """
+    out = np.clip(-beta / (2.0 * a), lo, hi)
+    pos = mu > 0
+    if not np.any(pos):
+        return out
+    a_, b_, m_, l_, h_ = a[pos], beta[pos], mu[pos], lo[pos], hi[pos]
+    x = np.clip(start[pos], l_, h_)
+    x = np.where(x > 0, x, l_)
+    for _ in range(60):
+        x3 = x * x * x
+        deriv = 2.0 * a_ * x + b_ - 2.0 * m_ / x3
+        curv = 2.0 * a_ + 6.0 * m_ / (x3 * x)
+        new = np.clip(x - deriv / curv, l_, h_)
+        if np.all(np.abs(new - x) <= 1e-15 * np.maximum(x, 1e-300)):
+            x = new
+            break
+        x = new
+    out[pos] = x
+    return out
+
+
+def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray | None) -> FloatArray:
+    """(P u)_j as actuator j computes it from the outputs it has received."""
+    if views is None:
+        return np.einsum("sij,sj->si", P, u)
+    return np.einsum("sij,sij->si", P, views)
+
+
+def _mu(step: ClassStep, lam_members: FloatArray | None) -> FloatArray:
+    """μ_j = Σ_r λ_r ĉ_rj with the multipliers each actuator has received."""
+    if lam_members is None:
+        return np.einsum("sm,smn->sn", step.lam, step.C)
+    return np.einsum("snm,smn->sn", lam_members, step.C)
+
+
+def count_broadcast(step: Any, phase: str, active: BoolArray,
+                    floats: IntArray | int, delivered: BoolArray | None) -> None:
+    """Every real actuator of the active subsystems sends to each of its peers."""
+    cls = step.cls
+    peers = np.where(cls.real & active[:, None], cls.size[:, None] - 1, 0)
+    flt = np.broadcast_to(np.asarray(floats, dtype=np.int64), peers.shape)
+    # what each actuator receives: the floats of every other real member
+    others = (cls.real * flt).sum(axis=1, keepdims=True) - cls.real * flt
+    step.sent_msg[phase] += peers
+    step.sent_flt[phase] += peers * flt
+    if delivered is None:
+        step.recv_msg[phase] += peers
+        step.recv_flt[phase] += np.where(peers > 0, others, 0)
+        return
+    # delivered[s, r, k]: receiver r got k's message (r != k, both real)
+    ok = delivered & cls.real[:, :, None] & cls.real[:, None, :] & active[:, None, None]
+    ok &= ~np.eye(cls.n, dtype=bool)[None]
+    step.recv_msg[phase] += ok.sum(axis=2)
+    step.recv_flt[phase] += (ok * flt[:, None, :]).sum(axis=2)
+
+
+# -------------------------------------------------------------------------- the engine
+class Engine:
+    """Runs the two layers on all size classes of one control step.
+
+    Parameters
+    ----------
+    layout
+        The batched subsystems.
+    steps
+        One :class:`ClassStep` per size class.
+    settings
+        Tolerances and caps.
+    channel
+        The links (lossless or lossy).
+    """
+
+    def __init__(self, layout: Layout, steps: list[ClassStep], settings: Settings,
+                 channel: Channel) -> None:
+        self.layout = layout
+        self.steps = steps
+        self.settings = settings
+        self.channel = channel
+
+    # ---------------------------------------------------------------- message counting
+    def _count_to_head(self, step: ClassStep, active: BoolArray, floats: IntArray,
+                       delivered: BoolArray) -> None:
+        """Each non-head member sends one message to the head (slot 0)."""
+        cls = step.cls
+        member = cls.real & active[:, None]
+        member[:, 0] = False
+        step.sent_msg["outer"] += member
+        step.sent_flt["outer"] += member * floats
+        got = member & delivered
+        step.recv_msg["outer"][:, 0] += got.sum(axis=1)
+        step.recv_flt["outer"][:, 0] += (got * floats).sum(axis=1)
+
+    def _count_from_head(self, step: ClassStep, active: BoolArray, floats: IntArray,
+                         delivered: BoolArray) -> None:
+        """The head sends one message to each non-head member."""
+        cls = step.cls
+        member = cls.real & active[:, None]
+        member[:, 0] = False
+        step.sent_msg["outer"][:, 0] += member.sum(axis=1)
+        step.sent_flt["outer"][:, 0] += (member * floats).sum(axis=1)
+        got = member & delivered
+        step.recv_msg["outer"] += got
+        step.recv_flt["outer"] += got * floats
+
+    def count_setup(self) -> None:
+        """The set-up exchange of a new topology: each actuator sends its column of B."""
+        for step in self.steps:
+            count_broadcast(step, "setup", np.ones(step.cls.S, dtype=bool),
+                                  step.cls.col_nnz, None)
+
+    # ------------------------------------------------------------------- inner layer
+    def inner_solve(self, step: ClassStep, active: BoolArray, u: FloatArray,
+                    lam_members: FloatArray | None, views: FloatArray | None
+                    ) -> tuple[FloatArray, FloatArray | None, IntArray]:
+        """Iterate the inner layer on the active subsystems until their outputs settle."""
+        cls, s = step.cls, self.settings
+        mu = _mu(step, lam_members)
+        running = active.copy()
+        count = np.zeros(len(active), dtype=np.int64)
+        lossy = views is not None
+        for _ in range(s.max_inner):
+            if not np.any(running):
+                break
+            Pu = _peer_products(cls.P, u, views)
+            beta = 2.0 * (step.q + Pu) - 2.0 * cls.D * u
+            new = local_argmin(cls.D, beta, mu, step.lo, step.hi, u)
+            new = np.where(running[:, None], new, u)
+            change = np.max(np.abs(new - u), axis=1)
+            scale = np.maximum(1.0, np.max(np.abs(new), axis=1))
+            delivered = None
+            if lossy:
+                assert views is not None
+                delivered = self.channel.delivered(views.shape)
+                take = delivered & running[:, None, None]
+                views = np.where(take, new[:, None, :], views)
+                idx = np.arange(cls.n)
+                views[:, idx, idx] = new
+            count_broadcast(step, "inner", running, 1, delivered)
+            count += running
+            u = new
+            running &= change > s.tol_inner * scale
+        return u, views, count
+
+    # ------------------------------------------------------------------- evaluation
+    def bundles(self, step: ClassStep, u: FloatArray, lam_members: FloatArray | None,
+                views: FloatArray | None) -> dict[str, FloatArray]:
+        """What each member computes from its own information and sends to the head."""
+        cls = step.cls
+        in_row = step.in_row
+        us = np.where(in_row, u, 1.0)
+        inv2 = 1.0 / (us * us)
+        terms = step.C * inv2[:, None, :]  # (S, m, n)
+        mu = _mu(step, lam_members)
+        Pu = _peer_products(cls.P, u, views)
+        grad = 2.0 * (Pu + step.q) - 2.0 * mu * inv2 / us
+        curv = 2.0 * np.diagonal(cls.P, axis1=1, axis2=2) + 6.0 * mu * inv2 * inv2
+        width = np.maximum(1.0, np.abs(step.hi - step.lo))
+        at_lo = (u <= step.lo + 1e-12 * width) & (grad > 0)
+        at_hi = (u >= step.hi - 1e-12 * width) & (grad < 0)
+        status = np.where(at_hi, 1.0, np.where(at_lo, -1.0, 0.0))
+        status[~cls.real] = 1.0  # padding is fixed
+        lam_j = step.lam[:, :, None] if lam_members is None else np.swapaxes(lam_members, 1, 2)
+        j_share = u * Pu + 2.0 * step.q * u
+        lagr_share = j_share + np.sum(lam_j * terms, axis=1)
+        fw = np.maximum(grad * (u - step.lo), grad * (u - step.hi))
+        return {"terms": terms, "grad": grad, "curv": curv, "status": status,
+                "j_share": j_share, "r_share": lagr_share - fw}
+
+    def head_view(self, step: ClassStep, b: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """The head's sums: row values, J_i, the dual bound R_i, gap and violation."""
+        g = np.where(step.rmask, b["terms"].sum(axis=2) - 1.0, 0.0)
+        J = step.cc + b["j_share"].sum(axis=1)
+        R = step.cc + b["r_share"].sum(axis=1) - np.sum(np.where(step.rmask, step.lam, 0), 1)
+        gap = (J - R) / np.maximum(1.0, J)
+        viol = np.maximum(np.max(g, axis=1, initial=0.0), 0.0)
+        return {"g": g, "J": J, "R": R, "gap": gap, "viol": viol}
+
+    # ------------------------------------------------------------------- outer layer
+    def dual_step(self, step: ClassStep, b: dict[str, FloatArray], h: dict[str, FloatArray],
+                  u_head: FloatArray, rho: FloatArray, extend: BoolArray) -> FloatArray:
+        """The head's proposal for the next multipliers."""
+        cls = step.cls
+        S, m, n = step.C.shape
+        free = (b["status"] == 0) & cls.real
+        us = np.where(step.in_row, u_head, 1.0)
+        jac = np.where(step.C > 0, -2.0 * b["terms"] / us[:, None, :], 0.0)  # (S, m, n)
+        H = 2.0 * cls.P + b["curv"][:, :, None] * np.eye(n)[None] - \
+            2.0 * np.diagonal(cls.P, axis1=1, axis2=2)[:, :, None] * np.eye(n)[None]
+        both = free[:, :, None] & free[:, None, :]
+        Ht = np.where(both, H, 0.0) + (~free)[:, :, None] * np.eye(n)[None]
+        jF = jac * free[:, None, :]
+        X = np.linalg.solve(Ht, np.swapaxes(jF, 1, 2))  # (S, n, m)
+        M = jF @ X
+        diagH = np.diagonal(H, axis1=1, axis2=2)
+        Dreg = np.sum(jac * jac / diagH[:, None, :], axis=2)
+        Dreg = np.where(step.rmask, np.maximum(Dreg, 1e-300), 1.0)
+        g = h["g"]
+        lb = -np.where(step.rmask, step.lam, 0.0)
+        Q = M + rho[:, None, None] * Dreg[:, :, None] * np.eye(m)[None]
+        d = nnqp(Q, np.where(step.rmask, g, 0.0), lb)
+        # Extend a flat step (bound-pinned outputs) to the first breakpoint.
+        gd = np.sum(g * d, axis=1)
+        dMd = np.einsum("si,sij,sj->s", d, M, d)
+        flat = dMd < 1e-3 * rho * np.sum(Dreg * d * d, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_model = np.where(dMd > 0, gd / dMd, np.inf)
+            neg = d < 0
+            t_proj = np.min(np.where(neg, -lb / np.where(neg, -d, 1.0), np.inf), axis=1)
+            rate = np.einsum("smn,sm->sn", jac, d)
+            status, grad = b["status"], b["grad"]
+            tb = np.where((status == 1) & cls.real & (rate > 0), -grad / rate, np.inf)
+            tb = np.minimum(tb, np.where((status == -1) & (rate < 0), -grad / rate, np.inf))
+        t_break = np.min(tb, axis=1)
+        t = np.ones(S)
+        use = extend & flat & (t_break > 1.0) & (gd > 0)
+        t = np.where(use, np.clip(np.minimum(np.minimum(t_model, t_break), t_proj), 1.0, 1e8),
+                     t)
+        return np.maximum(step.lam + t[:, None] * d, 0.0) * step.rmask
+
+    # ------------------------------------------------------------------- one step
+    def run(self) -> None:
+        """Both layers on every class until each subsystem is certified or a cap is hit."""
+        for step in self.steps:
+            self._run_class(step)
+
+    def _run_class(self, step: ClassStep) -> None:
+        cls, s, ch = step.cls, self.settings, self.channel
+        S, n = step.u.shape
+        lossy = not ch.lossless
+        views = np.repeat(step.u[:, None, :], n, axis=1) if lossy else None
+        lam_members = np.repeat(step.lam[:, None, :], n, axis=1) if lossy else None
+        rho = np.full(S, s.rho0)
+        extend = np.ones(S, dtype=bool)
+        last = np.ones(S, dtype=bool)
+        u, views, count = self.inner_solve(step, last, step.u, lam_members, views)
+        step.inner += count
+        step.outer += 1
+        b, h = self._to_head(step, last, self.bundles(step, u, lam_members, views), None)
+        step.u = u
+        done = (h["gap"] <= s.tol_gap) & (h["viol"] <= s.tol_violation)
+        while True:
+            active = ~done & (step.outer < s.max_outer)
+            old_lam = step.lam.copy()
+            if np.any(active):
+                u_head = step.u if views is None else views[:, 0, :]
+                proposal = self.dual_step(step, b, h, u_head, rho, extend)
+                step.lam = np.where(active[:, None], proposal, step.lam)
+            lam_members = self._reply(step, last, active, lam_members)
+            if not np.any(active):
+                break
+            u_t, views_t, count = self.inner_solve(step, active, step.u, lam_members, views)
+            step.inner += count
+            step.outer += active
+            b_t, h_t = self._to_head(step, active, self.bundles(step, u_t, lam_members,
+                                                                 views_t), b)
+            noise = 1e-12 * (1.0 + np.abs(h["R"]))
+            accept = active & (h_t["R"] >= h["R"] - noise)
+            reject = active & ~accept
+            rho = np.where(accept, np.maximum(rho * 0.1, 1e-12),
+                           np.where(reject, rho * 10.0, rho))
+            extend = ~reject
+            step.lam = np.where(reject[:, None], old_lam, step.lam)
+            # A rejected trial is undone locally: each member returns to its accepted output
+            # and to the outputs it had received for it.
+            step.u = np.where(accept[:, None], u_t, step.u)
+            if views is not None and views_t is not None:
+                views = np.where(accept[:, None, None], views_t, views)
+            b = {k: np.where(_bcast(accept, v), b_t[k], v) for k, v in b.items()}
+            h = {k: np.where(_bcast(accept, v), h_t[k], v) for k, v in h.items()}
+            done |= accept & (h["gap"] <= s.tol_gap) & (h["viol"] <= s.tol_violation)
+            last = active
+        step.done = done
+        step.gap = h["gap"]
+        step.viol = h["viol"]
+
+    def _to_head(self, step: ClassStep, active: BoolArray, b: dict[str, FloatArray],
+                 previous: dict[str, FloatArray] | None
+                 ) -> tuple[dict[str, FloatArray], dict[str, FloatArray]]:
+        """Members send their bundles; a lost bundle leaves the head with the last one."""
+        floats = step.rows_per_actuator + BUNDLE_FIXED_FLOATS
+        delivered = self.channel.delivered(step.u.shape)
+        delivered[:, 0] = True  # the head's own bundle is local
+        self._count_to_head(step, active, floats, delivered)
+        if previous is not None and not self.channel.lossless:
+            b = {k: np.where(_member_mask(delivered, v), v, previous[k]) for k, v in b.items()}
+        return b, self.head_view(step, b)
+
+    def _reply(self, step: ClassStep, notify: BoolArray, active: BoolArray,
+               lam_members: FloatArray | None) -> FloatArray | None:
+        """The head answers the members of the last round: new multipliers or a stop notice.
+
+        Under loss a member that misses the answer keeps its last multipliers (the stop and
+        accept/reject verdicts are treated as acknowledged control traffic).
+        """
+        floats = np.where(active[:, None], step.rows_per_actuator, 0)
+        delivered = self.channel.delivered(step.u.shape)
+        delivered[:, 0] = True
+        self._count_from_head(step, notify, floats, delivered)
+        if lam_members is None:
+            return None
+        take = delivered & active[:, None]
+        return np.where(take[:, :, None], step.lam[:, None, :], lam_members)
+
+
+def _bcast(mask: BoolArray, like: FloatArray) -> BoolArray:
+    """Broadcast a per-subsystem mask (S,) against an array (S, ...)."""
+    return mask.reshape(mask.shape + (1,) * (like.ndim - 1))
+
+
+def _member_mask(delivered: BoolArray, like: FloatArray) -> BoolArray:
+    """Broadcast a per-member delivery mask (S, n) against a bundle field."""
+    if like.ndim == 2:
+        return delivered
+    return delivered[:, None, :]  # terms are (S, m, n)
+
+
+def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int | None = None
+         ) -> FloatArray:
+    """Batched max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite).
+
+    A primal active-set method: solve on the free set, bind the components that fall below
+    their bound, release the bound component with the most positive reduced gradient.
+    """
+    S, m = g.shape
+    if m == 0:
+        return np.zeros((S, 0))
+    bound = np.zeros((S, m), dtype=bool)
+    eye = np.eye(m)[None]
+    tiny = 1e-13 * np.maximum(1.0, np.max(np.abs(g), axis=1, initial=0.0))[:, None]
+    d = lb.copy()
+    for _ in range(max_iter or 3 * m + 3):
+        free = ~bound
+        Qt = np.where(free[:, :, None] & free[:, None, :], Q, 0.0) + bound[:, :, None] * eye
+        fixed_part = np.einsum("sij,sj->si", Q, np.where(bound, lb, 0.0))
+        rhs = np.where(free, g - fixed_part, lb)
+        d = np.linalg.solve(Qt, rhs[:, :, None])[:, :, 0]
+        below = free & (d < lb - tiny)
+        if np.any(below):
+            bound |= below
+            continue
+        reduced = g - np.einsum("sij,sj->si", Q, d)
+        cand = np.where(bound, reduced, -np.inf)
+        best = np.argmax(cand, axis=1)
+        release = cand[np.arange(S), best] > tiny[:, 0]
+        if not np.any(release):
+            break
+        bound[np.arange(S)[release], best[release]] = False
+    return np.maximum(d, lb)

@@ -1,0 +1,234 @@
+"""Subsystems of Section IV-A as batched arrays: one stack of equal-sized blocks per size class.
+
+The κ subsystems are independent, so the distributed algorithm runs on all of them at once.
+Subsystems are grouped by their size rounded up to a power of two; inside a class every
+subsystem is padded to that size with inert actuators (box [0, 0], no rows, no peers), so a
+network of thousands of actuators is a handful of batched array operations per iteration,
+never a Python loop over actuators.
+
+A subsystem is a connected component of the graph whose nodes are the POIs and the
+actuators, linked by the off-diagonal non-zeros of A, the non-zeros of B and the supports of
+the delay rows. For instances built from a scenario this is exactly
+:func:`wsancvx.scenario.decompose`; an actuator that reaches no POI is a subsystem of its
+own.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components
+
+from wsancvx.problem import PrimalProblem
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class SizeClass:
+    """The subsystems of one padded size, stacked.
+
+    Attributes
+    ----------
+    n
+        Padded number of actuators per subsystem.
+    sub
+        Subsystem ids (S).
+    gidx
+        Global actuator index of each slot (S × n), -1 for padding.
+    real
+        Whether a slot holds an actuator (S × n).
+    size
+        Actual number of actuators |𝒜_i| (S).
+    P
+        B_i'B_i + α Δ k_p I (S × n × n), identity on padding.
+    D
+        Curvature of each actuator's local quadratic model (S × n): P_jj where the subsystem's
+        P is strictly diagonally dominant (parallel exact coordinate minimisation, a
+        contraction), else the Gershgorin bound P_jj + Σ_k |P_jk| (a majoriser, monotone).
+    jacobi
+        Which of the two models each subsystem uses (S).
+    col_nnz
+        Non-zeros of each actuator's column of B (S × n): what it sends at set-up.
+    """
+
+    n: int
+    sub: IntArray
+    gidx: IntArray
+    real: BoolArray
+    size: IntArray
+    P: FloatArray
+    D: FloatArray
+    jacobi: BoolArray
+    col_nnz: IntArray
+
+    @property
+    def S(self) -> int:
+        """Number of subsystems in the class."""
+        return int(len(self.sub))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The decomposition of one topology into batched size classes.
+
+    Attributes
+    ----------
+    key
+        Hash of what the layout depends on (supports of A and B, B, α Δ k_p, row supports).
+    label
+        Subsystem of each actuator (n_a).
+    state_label
+        Subsystem of each POI, -1 for POIs no actuator reaches (n_p).
+    classes
+        The size classes.
+    act_class, act_spos, act_local
+        Where each actuator sits: class, position in the class, slot.
+    n_sub
+        Number of subsystems κ (with at least one actuator).
+    """
+
+    key: str
+    label: IntArray
+    state_label: IntArray
+    classes: tuple[SizeClass, ...]
+    act_class: IntArray
+    act_spos: IntArray
+    act_local: IntArray
+    n_sub: int
+
+
+def _multi_rows(problem: PrimalProblem) -> IntArray:
+    """Delay rows with two or more actuators (single-actuator rows are local bounds)."""
+    if problem.delay is None or not problem.delay.m:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero((problem.delay.coef > 0).sum(axis=1) > 1).astype(np.int64)
+
+
+def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
+    """Hash of the topology (and, when given, of the supports of some delay rows)."""
+    digest = hashlib.sha1()
+    digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
+    digest.update(np.packbits(problem.A != 0).tobytes())
+    digest.update(problem.B.tobytes())
+    digest.update(np.float64(problem.alpha * problem.energy_weight).tobytes())
+    if rows is not None and len(rows):
+        assert problem.delay is not None
+        digest.update(np.packbits(problem.delay.coef[rows] > 0).tobytes())
+    return digest.hexdigest()
+
+
+def _labels(problem: PrimalProblem, rows: IntArray) -> tuple[IntArray, IntArray, int]:
+    """Connected components over POIs and actuators (see the module docstring)."""
+    n_p, n_a = problem.n_p, problem.n_a
+    A = sparse.coo_matrix(problem.A != 0)
+    off = A.row != A.col
+    B = sparse.coo_matrix(problem.B != 0)
+    heads = [A.row[off], B.row]
+    tails = [A.col[off], n_p + B.col]
+    if len(rows):
+        assert problem.delay is not None
+        r, j = np.nonzero(problem.delay.coef[rows] > 0)
+        heads.append(problem.delay.poi[rows][r])
+        tails.append(n_p + j)
+    head = np.concatenate(heads).astype(np.int64)
+    tail = np.concatenate(tails).astype(np.int64)
+    graph = sparse.coo_matrix((np.ones(len(head)), (head, tail)), shape=(n_p + n_a,) * 2)
+    _, comp = connected_components(graph, directed=False)
+    # Renumber so that subsystems are the components holding actuators, in actuator order.
+    act_comp = comp[n_p:]
+    uniq, first = np.unique(act_comp, return_index=True)
+    order = uniq[np.argsort(first)]
+    remap = np.full(comp.max() + 1, -1, dtype=np.int64)
+    remap[order] = np.arange(len(order))
+    return remap[act_comp], remap[comp[:n_p]], len(order)
+
+
+def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
+    """Decompose and stack the subsystems (cached by the caller on ``key``)."""
+    label, state_label, n_sub = _labels(problem, rows)
+    members = np.argsort(label, kind="stable")
+    counts = np.bincount(label, minlength=n_sub)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    padded = 1 << np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64)
+    G = sparse.csr_matrix(problem.B).T.tocsr() @ sparse.csr_matrix(problem.B)
+    G = G.tocsr()
+    col_nnz_all = np.asarray((problem.B != 0).sum(axis=0)).ravel()
+    weight = problem.alpha * problem.energy_weight
+    classes = []
+    n_a = problem.n_a
+    act_class = np.zeros(n_a, dtype=np.int64)
+    act_spos = np.zeros(n_a, dtype=np.int64)
+    act_local = np.zeros(n_a, dtype=np.int64)
+    for cls_index, n in enumerate(np.unique(padded)):
+        subs = np.flatnonzero(padded == n)
+        S = len(subs)
+        local = np.arange(n)
+        real = local[None, :] < counts[subs][:, None]
+        pos = np.minimum(starts[subs][:, None] + local[None, :], n_a - 1)
+        gidx = np.where(real, members[pos], -1)
+        P = np.tile(np.eye(n), (S, 1, 1))
+        flat = gidx[real]
+        s_of, j_of = np.nonzero(real)
+        act_class[flat] = cls_index
+        act_spos[flat] = s_of
+        act_local[flat] = j_of
+        for s in range(S):
+            idx = gidx[s, real[s]]
+            k = len(idx)
+            P[s, :k, :k] = G[idx][:, idx].toarray() + weight * np.eye(k)
+        Pd = np.diagonal(P, axis1=1, axis2=2)
+        off_sum = np.abs(P).sum(axis=2) - np.abs(Pd)
+        jacobi = np.all(off_sum < Pd, axis=1)
+        D = np.where(jacobi[:, None], Pd, Pd + off_sum)
+        col_nnz = np.where(real, col_nnz_all[np.maximum(gidx, 0)], 0)
+        classes.append(SizeClass(int(n), subs.astype(np.int64), gidx.astype(np.int64), real,
+                                 counts[subs].astype(np.int64), P, D, jacobi,
+                                 col_nnz.astype(np.int64)))
+    return Layout(key, label, state_label, tuple(classes), act_class, act_spos, act_local,
+                  n_sub)
+
+
+def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
+    """Whether every given delay row lies inside one subsystem of the layout."""
+    if not len(rows):
+        return True
+    assert problem.delay is not None
+    support = problem.delay.coef[rows] > 0
+    labels = np.where(support, layout.label[None, :], -1)
+    high = labels.max(axis=1)
+    low = np.where(support, labels, np.iinfo(np.int64).max).min(axis=1)
+    return bool(np.all(high == low))
+
+
+class LayoutCache:
+    """Layouts by topology; a new entry means the set-up exchange has to happen again."""
+
+    def __init__(self) -> None:
+        self._layouts: dict[str, Layout] = {}
+
+    def get(self, problem: PrimalProblem) -> tuple[Layout, IntArray, bool]:
+        """The layout for this instance, its multi-actuator rows, and whether it is new."""
+        rows = _multi_rows(problem)
+        key = structure_key(problem)
+        layout = self._layouts.get(key)
+        fresh = layout is None
+        if layout is None:
+            layout = build_layout(problem, np.zeros(0, dtype=np.int64), key)
+            self._layouts[key] = layout
+        if rows_fit(layout, problem, rows):
+            return layout, rows, fresh
+        # Rows that join subsystems of the topology (only hand-made instances do that).
+        key = structure_key(problem, rows)
+        merged = self._layouts.get(key)
+        if merged is None:
+            merged = build_layout(problem, rows, key)
+            self._layouts[key] = merged
+            fresh = True
+        return merged, rows, fresh

@@ -1,0 +1,167 @@
+"""From a PrimalProblem to per-class arrays, and from the engine's state back to PP's terms.
+
+Nothing here iterates: it scatters the instance over the size classes of a
+:class:`~wsancvx.distributed.layout.Layout` (what each actuator holds locally) and gathers
+outputs and multipliers back, in the original scaling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.distributed.dual import ClassStep
+from wsancvx.distributed.layout import Layout
+from wsancvx.problem import PrimalProblem
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def row_slots(layout: Layout, problem: PrimalProblem, rows: IntArray
+              ) -> tuple[IntArray, IntArray]:
+    """Subsystem of each multi-actuator row and its slot among that subsystem's rows."""
+    if not len(rows):
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    assert problem.delay is not None
+    first = np.argmax(problem.delay.coef[rows] > 0, axis=1)
+    sub = layout.label[first]
+    order = np.argsort(sub, kind="stable")
+    slot = np.empty(len(rows), dtype=np.int64)
+    counts = np.bincount(sub, minlength=layout.n_sub)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot[order] = np.arange(len(rows)) - starts[sub[order]]
+    return sub, slot
+
+
+def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArray,
+            lam_hat0: FloatArray, raw: bool = False) -> list[ClassStep]:
+    """The per-class data of one control step.
+
+    Parameters
+    ----------
+    layout
+        The batched subsystems.
+    problem
+        The instance.
+    rows
+        Indices of its multi-actuator delay rows.
+    u0
+        Starting outputs (n_a), clipped into the box.
+    lam_hat0
+        Starting multipliers of ``rows`` in normalised units (λ̂ = λ (T_th - T_d)), or in
+        the original units when ``raw``.
+    raw
+        Keep the rows as printed (coefficients not divided by T_th - T_d) and the box as
+        [u_min, u_max] (the energy rows and implied bounds are then not folded in), as
+        ``lda-paper`` needs.
+    """
+    lo, hi = (problem.u_min, problem.u_max) if raw else problem.box
+    u0 = np.clip(u0, lo, hi)
+    q = problem.B.T @ problem.offset
+    valid = layout.state_label >= 0
+    cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
+                     minlength=layout.n_sub)
+    sub_of_row, slot = row_slots(layout, problem, rows)
+    rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
+    if len(rows):
+        assert problem.delay is not None
+        chat = problem.delay.coef[rows] / (1.0 if raw else problem.delay.budget[rows][:, None])
+        r_nz, j_nz = np.nonzero(chat > 0)
+    steps = []
+    for c, cls in enumerate(layout.classes):
+        S, n = cls.gidx.shape
+        g = np.maximum(cls.gidx, 0)
+        m = int(rows_per_sub[cls.sub].max(initial=0))
+        C = np.zeros((S, m, n))
+        rmask = np.zeros((S, m), dtype=bool)
+        row_index = np.full((S, m), -1, dtype=np.int64)
+        lam = np.zeros((S, m))
+        if m and len(rows):
+            pos_of_sub = np.full(layout.n_sub, -1, dtype=np.int64)
+            pos_of_sub[cls.sub] = np.arange(S)
+            spos = pos_of_sub[sub_of_row]
+            mine = spos >= 0
+            rmask[spos[mine], slot[mine]] = True
+            row_index[spos[mine], slot[mine]] = rows[mine]
+            lam[spos[mine], slot[mine]] = np.maximum(lam_hat0[mine], 0.0)
+            keep = layout.act_class[j_nz] == c
+            C[layout.act_spos[j_nz[keep]], slot[r_nz[keep]], layout.act_local[j_nz[keep]]] = (
+                chat[r_nz[keep], j_nz[keep]]
+            )
+        steps.append(ClassStep(
+            cls=cls,
+            lo=np.where(cls.real, lo[g], 0.0),
+            hi=np.where(cls.real, hi[g], 0.0),
+            q=np.where(cls.real, q[g], 0.0),
+            cc=cc[cls.sub],
+            C=C,
+            rmask=rmask,
+            row_index=row_index,
+            lam=lam,
+            u=np.where(cls.real, u0[g], 0.0),
+        ))
+    return steps
+
+
+def gather_u(layout: Layout, steps: list[ClassStep], n_a: int) -> FloatArray:
+    """The outputs of every actuator."""
+    u = np.zeros(n_a)
+    for step in steps:
+        real = step.cls.real
+        u[step.cls.gidx[real]] = step.u[real]
+    return u
+
+
+def gather_lam_hat(steps: list[ClassStep], m_all: int) -> FloatArray:
+    """Normalised multipliers of the multi-actuator rows, at their row index (others 0)."""
+    lam = np.zeros(m_all)
+    for step in steps:
+        mask = step.rmask
+        lam[step.row_index[mask]] = step.lam[mask]
+    return lam
+
+
+def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatArray
+                        ) -> tuple[FloatArray, FloatArray]:
+    """Multipliers of the constraints held as bounds: single-actuator rows and energy rows.
+
+    The bound multiplier of an output resting on a bound is read off the Lagrangian gradient
+    (with the iterated rows' multipliers in it) and attributed to the constraint that makes
+    the bound: the single-actuator delay row whose implied bound it is, or the energy row.
+    Each actuator computes its own from what it holds.
+
+    Parameters
+    ----------
+    lam_delay
+        Multipliers of the delay rows in the original scaling, zero on single rows.
+    """
+    lam_delay = lam_delay.copy()
+    lam_energy = np.zeros(problem.n_a)
+    grad = problem.gradient(u)
+    if problem.delay is not None and problem.delay.m:
+        active = lam_delay > 0
+        if np.any(active):
+            grad = grad + problem.delay_jacobian(u)[np.flatnonzero(active)].T @ lam_delay[active]
+    lo, hi = problem.box
+    width = np.maximum(1.0, hi - lo)
+    if problem.delay is not None and problem.delay.m:
+        coef = problem.delay.coef
+        single = np.flatnonzero((coef > 0).sum(axis=1) == 1)
+        if len(single):
+            j = np.argmax(coef[single] > 0, axis=1)
+            implied = np.sqrt(coef[single, j] / problem.delay.budget[single])
+            pinned = (u[j] <= lo[j] + 1e-9 * width[j]) & (implied >= lo[j] * (1 - 1e-12))
+            pinned &= grad[j] > 0
+            taken = np.zeros(problem.n_a, dtype=bool)
+            for r, a, ok in zip(single, j, pinned, strict=True):
+                if ok and not taken[a]:  # ties: the first row that makes the bound
+                    lam_delay[r] = grad[a] / (2.0 * coef[r, a] / u[a] ** 3)
+                    taken[a] = True
+    radius = problem.energy_radius
+    energy_made = (radius <= problem.u_max) & (u >= hi - 1e-9 * width) & (u > 0)
+    energy_made &= grad < 0
+    lam_energy[energy_made] = -grad[energy_made] / (2.0 * problem.energy_weight * u[energy_made])
+    low_made = (-radius >= problem.u_min) & (u <= lo + 1e-9 * width) & (u < 0) & (grad > 0)
+    lam_energy[low_made] = grad[low_made] / (-2.0 * problem.energy_weight * u[low_made])
+    return lam_energy, lam_delay

@@ -1,0 +1,266 @@
+"""LDA: the paper's distributed Lagrange-based algorithm (Section V, Algorithm 2).
+
+Two methods share the subsystem layout, the channel and the ledger:
+
+``lda`` (:class:`LDAMethod`)
+    The engineered distributed dual method of :mod:`wsancvx.distributed.dual`: exact local
+    minimisation in the inner layer, a regularised dual Newton step at each subsystem's
+    head in the outer layer, warm starts from the previous control step, and a stopping
+    rule from a certificate the actuators compute from what they exchange.
+``lda-paper`` (:class:`PaperLDAMethod`)
+    Algorithm 2 as printed: projected gradient (16) on u and projected subgradient (17) on
+    every multiplier (energy and delay rows, raw form), one step size δ for both, stopping
+    when ||u(l+1) - u(l)||² <= ε and ||λ(m+1) - λ(m)||² <= ε (Table I: ε = 0.01).
+
+Both put their communication ledger in ``extras["ledger"]`` and its total in ``messages``.
+See ``docs/lda.md`` for the choices and measured behaviour.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wsancvx.distributed.channel import Channel
+from wsancvx.distributed.dual import ClassStep, Engine, Settings
+from wsancvx.distributed.layout import Layout, LayoutCache
+from wsancvx.distributed.ledger import Ledger
+from wsancvx.distributed.paper import PaperEngine, PaperSettings
+from wsancvx.distributed.steps import gather_lam_hat, gather_u, prepare, recover_multipliers
+from wsancvx.errors import ConfigError
+from wsancvx.problem import PrimalProblem
+from wsancvx.result import SolveResult, Status, certify
+from wsancvx.solvers.base import Method, RawSolution
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def _ledger(layout: Layout, steps: list[Any], n_a: int) -> Ledger:
+    """Collect the per-class counters of a run into one ledger."""
+    ledger = Ledger(n_a)
+    outer = np.zeros(layout.n_sub, dtype=np.int64)
+    inner = np.zeros(layout.n_sub, dtype=np.int64)
+    size = np.zeros(layout.n_sub, dtype=np.int64)
+    for step in steps:
+        real = step.cls.real
+        ids = step.cls.gidx[real]
+        for phase in ("setup", "inner", "outer"):
+            ledger.add_counts(phase, ids, step.sent_msg[phase][real], step.sent_flt[phase][real],
+                              step.recv_msg[phase][real], step.recv_flt[phase][real])
+        outer[step.cls.sub] = step.outer
+        inner[step.cls.sub] = step.inner
+        size[step.cls.sub] = step.cls.size
+    ledger.subsystem_outer = outer.tolist()
+    ledger.subsystem_inner = inner.tolist()
+    ledger.subsystem_size = size.tolist()
+    return ledger
+
+
+def _previous_multipliers(warm_start: SolveResult | None) -> dict[int, float]:
+    """POI -> normalised multiplier λ̂ from a previous result of an LDA method."""
+    if warm_start is None:
+        return {}
+    state = warm_start.extras.get("lda_state")
+    if not isinstance(state, dict):
+        return {}
+    return {int(p): float(v) for p, v in zip(state.get("poi", []), state.get("lam_hat", []),
+                                                strict=False)}
+
+
+def _state(problem: PrimalProblem, lam_delay: FloatArray) -> dict[str, list[Any]]:
+    """What the next step warm-starts from: each row's POI and λ̂ = λ (T_th - T_d)."""
+    if problem.delay is None or not problem.delay.m:
+        return {"poi": [], "lam_hat": []}
+    return {"poi": problem.delay.poi.tolist(),
+            "lam_hat": (lam_delay * problem.delay.budget).tolist()}
+
+
+def _start_u(problem: PrimalProblem, warm_start: SolveResult | None) -> FloatArray:
+    if warm_start is not None and warm_start.u is not None and len(warm_start.u) == problem.n_a:
+        return np.asarray(warm_start.u, dtype=np.float64)
+    return np.zeros(problem.n_a)
+
+
+class LDAMethod(Method):
+    """The engineered distributed dual method (default ``lda``).
+
+    Parameters
+    ----------
+    loss
+        Probability that a message between actuators is lost (the receiver keeps the last
+        value it got). 0 by default.
+    seed
+        Seed of the loss process.
+    tol_gap, tol_violation
+        Each subsystem stops when its certified relative gap and relative violation are
+        below these.
+    tol_inner
+        The inner layer stops when no output moves by more than this (relative).
+    max_outer, max_inner
+        Caps per control step and per outer iteration (reaching ``max_outer`` gives
+        ``iteration_limit``).
+    rho0
+        Initial Levenberg–Marquardt regularisation of the dual Newton step.
+    warm
+        Whether to warm-start from ``warm_start`` (outputs and, by POI, multipliers).
+    """
+
+    name = "lda"
+    handles_delay = True
+
+    def __init__(self, loss: float = 0.0, seed: int | None = 0, tol_gap: float = 1e-9,
+                 tol_violation: float = 1e-9, tol_inner: float = 1e-12, max_outer: int = 100,
+                 max_inner: int = 300, rho0: float = 1e-2, warm: bool = True) -> None:
+        super().__init__(loss=loss, seed=seed, tol_gap=tol_gap, tol_violation=tol_violation,
+                         tol_inner=tol_inner, max_outer=max_outer, max_inner=max_inner,
+                         rho0=rho0, warm=warm)
+        try:
+            self.channel = Channel(loss, seed)
+        except ValueError as exc:
+            raise ConfigError("loss", str(exc)) from None
+        for name, value in (("max_outer", max_outer), ("max_inner", max_inner)):
+            if int(value) < 1:
+                raise ConfigError(name, "must be a positive integer")
+        self.settings = Settings(tol_gap, tol_violation, tol_inner, int(max_outer),
+                                 int(max_inner), rho0)
+        self.warm = bool(warm)
+        self._layouts = LayoutCache()
+        self._memory: dict[int, float] = {}
+
+    def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
+        start = time.perf_counter()
+        layout, rows, fresh = self._layouts.get(problem)
+        warm = warm_start if self.warm else None
+        lam_hat0 = self._start_multipliers(problem, rows, warm)
+        steps = prepare(layout, problem, rows, _start_u(problem, warm), lam_hat0)
+        engine = Engine(layout, steps, self.settings, self.channel)
+        if fresh:
+            engine.count_setup()
+        setup = time.perf_counter() - start
+        engine.run()
+        u = gather_u(layout, steps, problem.n_a)
+        lam_delay = np.zeros(problem.m_delay)
+        if problem.delay is not None and problem.delay.m:
+            lam_delay = gather_lam_hat(steps, problem.delay.m) / problem.delay.budget
+        lam_energy, lam_delay = recover_multipliers(problem, u, lam_delay)
+        solve = time.perf_counter() - start - setup
+        ledger = _ledger(layout, steps, problem.n_a)
+        state = _state(problem, lam_delay)
+        self._memory.update(zip(state["poi"], state["lam_hat"], strict=True))
+        certified = all(bool(np.all(s.done)) for s in steps)
+        gap = max((float(np.max(s.gap, initial=0.0)) for s in steps), default=0.0)
+        viol = max((float(np.max(s.viol, initial=0.0)) for s in steps), default=0.0)
+        pending = int(sum(int(np.sum(~s.done)) for s in steps))
+        message = (f"certified by the subsystems' heads: relative gap <= {gap:.1e}, "
+                   f"violation <= {viol:.1e} in all {layout.n_sub} subsystems"
+                   if certified else
+                   f"max_outer = {self.settings.max_outer} reached in {pending} of "
+                   f"{layout.n_sub} subsystems (gap {gap:.1e}, violation {viol:.1e})")
+        return RawSolution(
+            status=Status.OPTIMAL if certified else Status.ITERATION_LIMIT,
+            u=u,
+            lam_energy=lam_energy,
+            lam_delay=lam_delay,
+            iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
+            messages=ledger.messages,
+            setup_time_s=setup,
+            solve_time_s=solve,
+            message=message,
+            extras={
+                "ledger": ledger.to_dict(),
+                "lda_state": state,
+                "subsystems": layout.n_sub,
+                "multi_rows": int(len(rows)),
+                "loss": self.channel.loss,
+                "layout_built": fresh,
+                "inner_model": {
+                    "jacobi": int(sum(int(c.jacobi.sum()) for c in layout.classes)),
+                    "majorise": int(sum(int((~c.jacobi).sum()) for c in layout.classes)),
+                },
+            },
+        )
+
+    def _start_multipliers(self, problem: PrimalProblem, rows: IntArray,
+                           warm: SolveResult | None) -> FloatArray:
+        """λ̂ of the multi-actuator rows from the previous step, by POI (0 for new rows)."""
+        if warm is None or problem.delay is None or not len(rows):
+            return np.zeros(len(rows))
+        previous = _previous_multipliers(warm)
+        pois = problem.delay.poi[rows]
+        return np.array([previous.get(int(p), self._memory.get(int(p), 0.0)) for p in pois])
+
+
+class PaperLDAMethod(Method):
+    """Algorithm 2 exactly as printed (``lda-paper``).
+
+    Parameters
+    ----------
+    delta
+        The one step size δ of (16) and (17).
+    eps
+        The tolerance ε of both stopping tests (Table I: 0.01).
+    max_outer, max_inner
+        Iteration caps (reaching either limit gives ``iteration_limit``).
+    warm
+        Start from the previous step's outputs and multipliers (by POI) when given.
+    """
+
+    name = "lda-paper"
+    handles_delay = True
+
+    def __init__(self, delta: float = 1e-3, eps: float = 0.01, max_outer: int = 5000,
+                 max_inner: int = 5000, warm: bool = True) -> None:
+        super().__init__(delta=delta, eps=eps, max_outer=max_outer, max_inner=max_inner,
+                         warm=warm)
+        if not delta > 0:
+            raise ConfigError("delta", "must be > 0")
+        if not eps >= 0:
+            raise ConfigError("eps", "must be >= 0")
+        self.settings = PaperSettings(float(delta), float(eps), int(max_outer), int(max_inner))
+        self.warm = bool(warm)
+        self._layouts = LayoutCache()
+
+    def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
+        start = time.perf_counter()
+        layout, _, fresh = self._layouts.get(problem)
+        warm = warm_start if self.warm else None
+        engine = PaperEngine(layout, problem, self.settings, warm)
+        if fresh:
+            engine.count_setup()
+        setup = time.perf_counter() - start
+        outcome = engine.run()
+        solve = time.perf_counter() - start - setup
+        ledger = _ledger(layout, engine.steps, problem.n_a)
+        u, lam_energy, lam_delay = engine.gather()
+        cert = certify(problem, u, lam_energy, lam_delay)
+        if outcome == "diverged":
+            status = Status.ERROR
+            message = "a multiplier overflowed (a delay term 1/u_j² at u_j = 0)"
+        elif outcome == "cap":
+            status = Status.ITERATION_LIMIT
+            message = "iteration cap reached before the ε tests passed"
+        else:
+            status = Status.OPTIMAL if cert.is_optimal() else Status.OPTIMAL_INACCURATE
+            message = (f"printed ε-tests passed (ε = {self.settings.eps}); certificate: gap "
+                       f"{cert.gap_bound:.1e}, violation {cert.max_violation:.1e}")
+        return RawSolution(
+            status=status,
+            u=u,
+            lam_energy=lam_energy,
+            lam_delay=lam_delay,
+            iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
+            messages=ledger.messages,
+            setup_time_s=setup,
+            solve_time_s=solve,
+            message=message,
+            extras={"ledger": ledger.to_dict(), "lda_state": _state(problem, lam_delay),
+                    "subsystems": layout.n_sub, "delta": self.settings.delta,
+                    "eps": self.settings.eps, "layout_built": fresh},
+        )
+
+
+__all__ = ["ClassStep", "LDAMethod", "PaperLDAMethod"]
