@@ -211,7 +211,7 @@ class SUMTMethod(Method):
             barrier.log.append((r, steps))
             if inner_total >= int(s["max_inner"]) and not centred:
                 return u, r, outer, inner_total, Status.ITERATION_LIMIT, "Newton-step limit"
-            if barrier.m * r <= float(s["tol"]):
+            if barrier.m * r <= float(s["tol"]) * (1 + 1e-9):  # r0 / ρ^k rounds up
                 u, steps = self._refine(functions, barrier, u, r)
                 inner_total += steps
                 if centred:
@@ -232,8 +232,7 @@ class SUMTMethod(Method):
         for step in range(budget):
             phi, grad, hess = functions.newton(u, p)
             g = np.asarray(grad, dtype=np.float64).ravel()[free]
-            H = hess.sparse()[free][:, free]
-            direction = self._newton_direction(H, g)
+            direction = self._newton_direction(hess, free, g)
             decrement = float(-(g @ direction))
             if decrement / 2.0 <= eps:
                 return u, step, True
@@ -261,8 +260,7 @@ class SUMTMethod(Method):
         _, grad, hess = functions.newton(u, p)
         norm = float(np.max(np.abs(np.asarray(grad).ravel()[free])))
         for step in range(max_steps):
-            direction = self._newton_direction(hess.sparse()[free][:, free],
-                                               np.asarray(grad).ravel()[free])
+            direction = self._newton_direction(hess, free, np.asarray(grad).ravel()[free])
             t, trial = 1.0, u.copy()
             while t > 1e-8:
                 trial[free] = u[free] + t * direction
@@ -278,11 +276,16 @@ class SUMTMethod(Method):
             u, grad, hess, norm = trial, grad_t, hess_t, norm_t
         return u, max_steps
 
-    def _newton_direction(self, H: sparse.csc_matrix, g: FloatArray) -> FloatArray:
-        """Solve H d = -g (H is positive definite: PD objective + convex barrier)."""
+    def _newton_direction(self, hess: ca.DM, free: BoolArray, g: FloatArray) -> FloatArray:
+        """Solve H d = -g on the free outputs (H is positive definite: a PD objective plus
+        a convex barrier)."""
+        every = bool(free.all())  # the usual case: skip the fancy indexing
         if self.settings["linear_solver"] == "sparse":
+            H = hess.sparse()
+            H = H if every else H[free][:, free]
             return np.asarray(spsolve(sparse.csc_matrix(H), -g)).ravel()
-        dense = H.toarray()
+        dense = np.asarray(hess.full())
+        dense = dense if every else dense[np.ix_(free, free)]
         try:
             factor = scipy.linalg.cho_factor(dense, lower=True, check_finite=False)
             return np.asarray(scipy.linalg.cho_solve(factor, -g, check_finite=False))
