@@ -17,14 +17,12 @@ from wsancvx.estimation import (
     EstimateRecord,
     EstimationError,
     FloatArray,
+    Readmission,
     check_alpha,
     check_inputs,
-    check_readmit,
     initial_conditions,
-    readmit,
     scalar_outliers,
     symmetrize,
-    update_streak,
 )
 from wsancvx.scenario import Scenario
 
@@ -42,8 +40,8 @@ class CentralizedKF:
         False-alarm rate of the per-scalar χ² test.
     isolate
         Whether readings failing the test are left out (default off, as in the paper).
-    readmit_after
-        Re-admission of persistently isolated readings, as in
+    readmit_growth
+        Re-admission of isolated readings whose variance grew, as in
         :class:`wsancvx.estimation.FederatedKF`.
     """
 
@@ -56,16 +54,15 @@ class CentralizedKF:
         P0: FloatArray | float | None = None,
         chi2_alpha: float = 0.01,
         isolate: bool = False,
-        readmit_after: int | None = 8,
+        readmit_growth: float | None = 4.0,
     ) -> None:
         self.scenario = scenario
         self.chi2_alpha = check_alpha(chi2_alpha)
         self.isolate = isolate
-        self.readmit_after = check_readmit(readmit_after)
         self._H = scenario.measurement_matrix()
         self._x, self._P = initial_conditions(scenario, x0, P0)
         self._k = 0
-        self._streak = np.zeros(self._H.shape[0], dtype=np.int64)
+        self._readmission = Readmission(self._H.shape[0], readmit_growth)
 
     @property
     def x_hat(self) -> FloatArray:
@@ -89,10 +86,11 @@ class CentralizedKF:
         if self.isolate and available.any():
             H_a = self._H[available]
             variance = np.einsum("ij,jk,ik->i", H_a, P_pred, H_a) + r_var
-            outlier[available] = scalar_outliers(z[available] - H_a @ x_pred, variance,
-                                                 self.chi2_alpha)
-            outlier = readmit(outlier, self._streak, self.readmit_after)
-        update_streak(self._streak, outlier)
+            tested = np.flatnonzero(available)
+            flagged = scalar_outliers(z[available] - H_a @ x_pred, variance, self.chi2_alpha)
+            flagged = self._readmission.filter(tested, flagged, variance)
+            self._readmission.record(tested, ~flagged, variance)
+            outlier[available] = flagged
         keep = available & ~outlier
         x, P = self._update(x_pred, P_pred, self._H[keep], z[keep], r_var)
         self._x, self._P, self._k = x, P, self._k + 1

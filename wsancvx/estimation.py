@@ -30,13 +30,16 @@ Unseen states
     Isolated scalars are left out of (7)–(8). α is the false-alarm rate per test.
 
 Re-admission
-    A reading isolated at ``readmit_after`` consecutive steps is used at the next one
-    (default 8, longer than the paper's 6-step fault burst; ``None`` never re-admits). Why:
-    when the only reading of an unstable mode is isolated once (a false alarm), the error and
-    its standard deviation then grow at the same rate, the normalised residual stays above
-    the threshold and the filter never recovers (seen on the paper-seed-3 deployment, where
-    two POIs 0.35 m apart give A an eigenvalue 1.73). A persistent residual is then taken as
-    the estimate's fault, not the sensor's.
+    A reading is re-admitted (used although its test fails) once its predicted variance
+    c² P⁻ + r (fused prior) exceeds ``readmit_growth`` (default 4) times the value it had when
+    the reading was last used; ``None`` never re-admits. Why: when the only reading of an
+    unstable mode is isolated once (a false alarm), the error and its standard deviation grow
+    at the same rate, the normalised residual stays above the threshold and the filter never
+    recovers (seen on the paper-seed-3 deployment, where two POIs 0.35 m apart give A an
+    eigenvalue 1.73: the FKF diverged without re-admission). In a stable mode the variance of
+    an isolated reading stays bounded (below 2× for Table I's a_ii = 0.9), so the paper's
+    z = 0 bursts stay isolated; a rule counting consecutive isolations instead re-admitted
+    those zeros (RMSE up to 5× the fault-free value with a limit of 2 steps).
 
 Missing readings
     NaN entries of z (lost packets) and readings whose sensor has no working actuator are
@@ -173,25 +176,34 @@ def vector_outliers(residual: FloatArray, S: FloatArray, alpha: float) -> BoolAr
     return out
 
 
-def readmit(outlier: BoolArray, streak: IntArray, limit: int | None) -> BoolArray:
-    """Drop the isolation of readings already isolated ``limit`` steps in a row.
+class Readmission:
+    """Re-admission of isolated readings whose predicted variance has grown (module docstring).
 
-    ``streak`` (consecutive isolations so far, aligned with ``outlier``) is not changed.
+    Parameters
+    ----------
+    m
+        Number of scalar readings.
+    growth
+        The growth factor; ``None`` disables re-admission.
     """
-    if limit is None:
-        return outlier
-    return np.asarray(outlier & (streak < limit), dtype=bool)
 
+    def __init__(self, m: int, growth: float | None) -> None:
+        if growth is not None and not growth > 1.0:
+            raise ConfigError("readmit_growth", f"must exceed 1 or be None, got {growth}")
+        self.growth = growth
+        self._base = np.full(m, np.nan)  # predicted variance at the last use
 
-def update_streak(streak: IntArray, isolated: BoolArray) -> None:
-    """Count consecutive isolations in place (reset to 0 when a reading is used)."""
-    streak[:] = np.where(isolated, streak + 1, 0)
+    def filter(self, index: IntArray, outlier: BoolArray, variance: FloatArray) -> BoolArray:
+        """Clear the isolation of readings ``index`` whose variance grew past the factor."""
+        base = self._base[index]
+        base = np.where(np.isnan(base), variance, base)
+        if self.growth is None:
+            return outlier
+        return np.asarray(outlier & ~(variance > self.growth * base), dtype=bool)
 
-
-def check_readmit(readmit_after: int | None) -> int | None:
-    if readmit_after is not None and int(readmit_after) < 1:
-        raise ConfigError("readmit_after", "must be a positive integer or None")
-    return None if readmit_after is None else int(readmit_after)
+    def record(self, index: IntArray, used: BoolArray, variance: FloatArray) -> None:
+        """Remember the variance of the readings used this step."""
+        self._base[index[used]] = variance[used]
 
 
 def trace_betas(covariances: Sequence[FloatArray]) -> FloatArray:
@@ -304,7 +316,7 @@ class FederatedKF:
         False-alarm rate of each χ² test.
     isolate
         Whether the χ² detector isolates readings (off: every reading is used).
-    chi2_mode, chi2_prior, readmit_after
+    chi2_mode, chi2_prior, readmit_growth
         See the module docstring.
     """
 
@@ -320,7 +332,7 @@ class FederatedKF:
         isolate: bool = True,
         chi2_mode: Chi2Mode = "scalar",
         chi2_prior: Chi2Prior = "fused",
-        readmit_after: int | None = 8,
+        readmit_growth: float | None = 4.0,
     ) -> None:
         if chi2_mode not in ("scalar", "vector"):
             raise ConfigError("chi2_mode", f"{chi2_mode!r} is not one of scalar, vector")
@@ -332,14 +344,13 @@ class FederatedKF:
         self.isolate = isolate
         self.chi2_mode: Chi2Mode = chi2_mode
         self.chi2_prior: Chi2Prior = chi2_prior
-        self.readmit_after = check_readmit(readmit_after)
         self.r_var = scenario.config.r_var
         x, P = initial_conditions(scenario, x0, P0)
         self._check_block_diagonal(P)
         self._m = scenario.measurement_matrix().shape[0]
         sensors, _ = scenario.measurement_pairs()
         self._orphan = self.topology.owner[sensors] < 0
-        self._streak = np.zeros(self._m, dtype=np.int64)
+        self._readmission = Readmission(self._m, readmit_growth)
         self._filters = [self._make_filter(sub, x, P) for sub in scenario.subsystems]
         self._x, self._P, self._k = x, P, 0
 
@@ -400,7 +411,6 @@ class FederatedKF:
             self._step_subsystem(filt, z, available, Bu, used, isolated)
             x_new[states] = filt.x
             P_new[np.ix_(states, states)] = filt.P
-        update_streak(self._streak, isolated)
         self._x, self._P, self._k = x_new, P_new, self._k + 1
         H = self.scenario.measurement_matrix()
         seen = np.any(H[used] != 0, axis=0)
@@ -439,11 +449,17 @@ class FederatedKF:
         x_pred = A @ lf.x + Bu
         z_j, ok = z[lf.index], available[lf.index]
         outlier = np.zeros(len(z_j), dtype=bool)
+        keep = ok.copy()
         if self.isolate and ok.any():
-            prior = lf.beta * P_pred if self.chi2_prior == "fused" else P_pred
-            outlier[ok] = self._detect(z_j[ok] - lf.C[ok] @ x_pred, lf.C[ok], prior)
-            outlier = readmit(outlier, self._streak[lf.index], self.readmit_after)
-        keep = ok & ~outlier
+            fused = lf.beta * P_pred  # = the MF's prediction covariance
+            prior = fused if self.chi2_prior == "fused" else P_pred
+            C_ok, tested = lf.C[ok], lf.index[ok]
+            flagged = self._detect(z_j[ok] - C_ok @ x_pred, C_ok, prior)
+            variance = np.einsum("ij,jk,ik->i", C_ok, fused, C_ok) + self.r_var
+            flagged = self._readmission.filter(tested, flagged, variance)
+            self._readmission.record(tested, ~flagged, variance)
+            outlier[ok] = flagged
+            keep = ok & ~outlier
         # Measurement update in information form, (7)–(8).
         C = lf.C[keep]
         Y_pred = inv_pd(P_pred, "local prediction covariance")
