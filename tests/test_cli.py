@@ -97,3 +97,19 @@ def test_methods_lists_every_registered_method(capsys):
 def test_demo_prints_a_summary(capsys):
     code, out, _ = run(capsys, "demo", "--seed", "1")
     assert code == 0 and "optimal" in out and "delay rows" in out
+
+
+def test_export_later_step_and_solve_it(capsys, tmp_path):
+    path = tmp_path / "step3.json"
+    code, out, _ = run(capsys, "export-instance", "--seed", "1", "--step", "3", "-o", str(path))
+    assert code == 0
+    data = json.loads(path.read_text())
+    assert data["meta"]["step"] == 3
+    assert min(data["E_res"]) < 1000.0  # batteries drained by two steps of output
+    code, out, _ = run(capsys, "solve", str(path), "--json")
+    assert code == 0 and json.loads(out)["status"] in ("optimal", "infeasible")
+
+
+def test_step_must_be_positive(capsys, tmp_path):
+    code, _, err = run(capsys, "export-instance", "--step", "0", "-o", str(tmp_path / "x.json"))
+    assert code == 2 and "--step" in err

@@ -145,3 +145,16 @@ def test_lda_run_matches_clarabel_run_step_by_step(clarabel_run):
     u_c, u_l = clarabel_run.history("u"), lda.history("u")
     scale = np.maximum(np.abs(u_c), 1.0)
     assert np.max(np.abs(u_l - u_c) / scale) <= 1e-5
+
+
+def test_entry_point_controllers_are_found(monkeypatch):
+    from importlib.metadata import EntryPoint
+
+    import wsancvx.simulation.controllers as controllers
+
+    fake = EntryPoint(name="third-party-gd", value="baselines.gd:GradientDescentController",
+                      group=controllers.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(controllers, "entry_points", lambda group: [fake])
+    assert "third-party-gd" in available_controllers()
+    controller = make_controller("third-party-gd", iterations=2)
+    assert controller.iterations == 2
