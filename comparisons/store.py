@@ -24,6 +24,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from wsancvx.fileio import write_atomic
+
 Row = dict[str, Any]
 PACKAGES = ("wsancvx", "numpy", "scipy", "cvxpy", "clarabel", "casadi", "osqp", "qpsolvers",
             "pandas", "pyarrow", "dask", "distributed")
@@ -112,19 +114,6 @@ def _git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write bytes through a temporary sibling and a rename (no half-written files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 class ResultStore:

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from wsancvx.errors import ProblemError, WsancvxError
+from wsancvx.fileio import write_atomic
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -46,19 +45,6 @@ def _parse_options(pairs: Sequence[str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             options[key] = raw
     return options
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write a file through a temporary sibling and a rename (no half-written files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _format_table(rows: list[tuple[str, str]]) -> str:
