@@ -280,11 +280,11 @@ class SUMTMethod(Method):
         """Solve H d = -g on the free outputs (H is positive definite: a PD objective plus
         a convex barrier)."""
         every = bool(free.all())  # the usual case: skip the fancy indexing
+        H = hess.sparse()  # CSC from the non-zeros (DM.full() goes through a Python list)
         if self.settings["linear_solver"] == "sparse":
-            H = hess.sparse()
             H = H if every else H[free][:, free]
             return np.asarray(spsolve(sparse.csc_matrix(H), -g)).ravel()
-        dense = np.asarray(hess.full())
+        dense = H.toarray()
         dense = dense if every else dense[np.ix_(free, free)]
         try:
             factor = scipy.linalg.cho_factor(dense, lower=True, check_finite=False)
