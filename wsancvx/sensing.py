@@ -80,7 +80,8 @@ def simulate(
     seed
         Seed of the process and measurement noise (and of x(0) when ``P0`` is given).
     x0, P0
-        x(0) is drawn from N(x0, P0) (x0 defaults to x*; ``P0=None`` makes x(0) = x0).
+        x(0) is drawn from N(x0, P0) (x0 defaults to Table I's x(0); ``P0=None`` makes
+        x(0) = x0).
     u
         Constant input (n_a,) or one row per step (steps, n_a); :func:`hold_input` by default.
     faults
@@ -90,7 +91,7 @@ def simulate(
         raise ConfigError("steps", "must be a positive integer")
     rng = np.random.default_rng(seed)
     n_p, n_a = scenario.n_p, scenario.n_a
-    mean = scenario.x_star if x0 is None else np.asarray(x0, dtype=float)
+    mean = np.full(n_p, scenario.config.x0) if x0 is None else np.asarray(x0, dtype=float)
     x = mean.copy()
     if P0 is not None:
         x = x + np.linalg.cholesky(np.asarray(P0, dtype=float)) @ rng.standard_normal(n_p)
