@@ -62,6 +62,7 @@ class Settings:
     max_outer: int = 100
     max_inner: int = 300
     rho0: float = 1e-2
+    newton_steps: int = 1
 
 
 @dataclass
@@ -119,32 +120,25 @@ class ClassStep:
 # ------------------------------------------------------------------ local computations
 def local_argmin(
     a: FloatArray, beta: FloatArray, mu: FloatArray, lo: FloatArray, hi: FloatArray,
-    start: FloatArray,
+    start: FloatArray, steps: int = 1,
 ) -> FloatArray:
-    """argmin over [lo, hi] of a v² + β v + μ / v² (a > 0, μ >= 0), elementwise.
+    """Newton steps towards argmin over [lo, hi] of a v² + β v + μ / v² (a > 0, μ >= 0).
 
     For μ > 0 (then lo > 0) the derivative 2 a v + β - 2 μ / v³ is increasing and concave, so
-    Newton's method from any start lands left of the root after one step and then increases
-    monotonically to it.
+    a Newton step from any point lands left of the root (or on it) and the steps then
+    increase monotonically to it; for μ = 0 one step is exact. The inner layer takes one
+    step per exchange of outputs, so the local solve and the coupling converge together.
     """
-    out = np.clip(-beta / (2.0 * a), lo, hi)
-    pos = mu > 0
-    if not np.any(pos):
-        return out
-    a_, b_, m_, l_, h_ = a[pos], beta[pos], mu[pos], lo[pos], hi[pos]
-    x = np.clip(start[pos], l_, h_)
-    x = np.where(x > 0, x, l_)
-    for _ in range(60):
-        x3 = x * x * x
-        deriv = 2.0 * a_ * x + b_ - 2.0 * m_ / x3
-        curv = 2.0 * a_ + 6.0 * m_ / (x3 * x)
-        new = np.clip(x - deriv / curv, l_, h_)
-        if np.all(np.abs(new - x) <= 1e-15 * np.maximum(x, 1e-300)):
-            x = new
-            break
-        x = new
-    out[pos] = x
-    return out
+    x = np.clip(start, lo, hi)
+    delay = mu > 0
+    safe = np.where(delay, np.maximum(x, lo), 1.0)
+    for _ in range(steps):
+        inv3 = 1.0 / (safe * safe * safe)
+        deriv = 2.0 * a * x + beta - 2.0 * mu * inv3
+        curv = 2.0 * a + 6.0 * mu * inv3 / safe
+        x = np.clip(x - deriv / curv, lo, hi)
+        safe = np.where(delay, x, 1.0)
+    return x
 
 
 def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray | None) -> FloatArray:
@@ -251,11 +245,10 @@ class Engine:
                 break
             Pu = _peer_products(cls.P, u, views)
             beta = 2.0 * (step.q + Pu) - 2.0 * cls.D * u
-            new = local_argmin(cls.D, beta, mu, step.lo, step.hi, u)
+            new = local_argmin(cls.D, beta, mu, step.lo, step.hi, u, self.settings.newton_steps)
             new = np.where(running[:, None], new, u)
             change = np.max(np.abs(new - u), axis=1)
             scale = np.maximum(1.0, np.max(np.abs(new), axis=1))
-            delivered = None
             if lossy:
                 assert views is not None
                 delivered = self.channel.delivered(views.shape)
@@ -263,10 +256,16 @@ class Engine:
                 views = np.where(take, new[:, None, :], views)
                 idx = np.arange(cls.n)
                 views[:, idx, idx] = new
-            count_broadcast(step, "inner", running, 1, delivered)
+                count_broadcast(step, "inner", running, 1, delivered)
             count += running
             u = new
             running &= change > s.tol_inner * scale
+        if not lossy:
+            # every round of a lossless run delivers each actuator's value to each peer
+            rounds = count[:, None] * step.cls.real
+            peers = step.cls.size[:, None] - 1
+            for store in (step.sent_msg, step.sent_flt, step.recv_msg, step.recv_flt):
+                store["inner"] += rounds * peers
         return u, views, count
 
     # ------------------------------------------------------------------- evaluation
@@ -352,7 +351,7 @@ class Engine:
             self._run_class(step)
 
     def _run_class(self, step: ClassStep) -> None:
-        cls, s, ch = step.cls, self.settings, self.channel
+        s, ch = self.settings, self.channel
         S, n = step.u.shape
         lossy = not ch.lossless
         views = np.repeat(step.u[:, None, :], n, axis=1) if lossy else None
@@ -461,7 +460,7 @@ def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int | None = No
         Qt = np.where(free[:, :, None] & free[:, None, :], Q, 0.0) + bound[:, :, None] * eye
         fixed_part = np.einsum("sij,sj->si", Q, np.where(bound, lb, 0.0))
         rhs = np.where(free, g - fixed_part, lb)
-        d = np.linalg.solve(Qt, rhs[:, :, None])[:, :, 0]
+        d = np.asarray(np.linalg.solve(Qt, rhs[:, :, None])[:, :, 0], dtype=np.float64)
         below = free & (d < lb - tiny)
         if np.any(below):
             bound |= below

@@ -16,6 +16,7 @@ own.
 from __future__ import annotations
 
 import hashlib
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,7 +72,7 @@ class SizeClass:
     @property
     def S(self) -> int:
         """Number of subsystems in the class."""
-        return int(len(self.sub))
+        return len(self.sub)
 
 
 @dataclass(frozen=True)
@@ -150,13 +151,29 @@ def _labels(problem: PrimalProblem, rows: IntArray) -> tuple[IntArray, IntArray,
     return remap[act_comp], remap[comp[:n_p]], len(order)
 
 
+#: Extra padded cells (S × (n_big² - n_small²)) worth one more size class: a class costs
+#: a fixed number of array operations per iteration, so small classes are merged upward.
+MERGE_CELLS = 30_000
+
+
+def _class_sizes(counts: IntArray) -> IntArray:
+    """Padded size of each subsystem: a power of two, small classes merged into larger ones."""
+    padded = 1 << np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64)
+    sizes = sorted(set(padded.tolist()))
+    for small, big in itertools.pairwise(sizes):
+        members = padded == small
+        if int(members.sum()) * (big * big - small * small) <= MERGE_CELLS:
+            padded[members] = big
+    return padded
+
+
 def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
     """Decompose and stack the subsystems (cached by the caller on ``key``)."""
     label, state_label, n_sub = _labels(problem, rows)
     members = np.argsort(label, kind="stable")
     counts = np.bincount(label, minlength=n_sub)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    padded = 1 << np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64)
+    padded = _class_sizes(counts)
     G = sparse.csr_matrix(problem.B).T.tocsr() @ sparse.csr_matrix(problem.B)
     G = G.tocsr()
     col_nnz_all = np.asarray((problem.B != 0).sum(axis=0)).ravel()

@@ -94,7 +94,7 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
             lo=np.where(cls.real, lo[g], 0.0),
             hi=np.where(cls.real, hi[g], 0.0),
             q=np.where(cls.real, q[g], 0.0),
-            cc=cc[cls.sub],
+            cc=np.asarray(cc[cls.sub], dtype=np.float64),
             C=C,
             rmask=rmask,
             row_index=row_index,
@@ -140,9 +140,11 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     lam_energy = np.zeros(problem.n_a)
     grad = problem.gradient(u)
     if problem.delay is not None and problem.delay.m:
-        active = lam_delay > 0
-        if np.any(active):
-            grad = grad + problem.delay_jacobian(u)[np.flatnonzero(active)].T @ lam_delay[active]
+        active = np.flatnonzero(lam_delay > 0)
+        if len(active):
+            coef = problem.delay.coef[active]
+            safe = np.where(np.any(coef > 0, axis=0), u, 1.0)
+            grad = grad - 2.0 * (lam_delay[active] @ coef) / safe**3
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
     if problem.delay is not None and problem.delay.m:

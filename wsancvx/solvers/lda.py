@@ -174,7 +174,7 @@ class LDAMethod(Method):
                 "ledger": ledger.to_dict(),
                 "lda_state": state,
                 "subsystems": layout.n_sub,
-                "multi_rows": int(len(rows)),
+                "multi_rows": len(rows),
                 "loss": self.channel.loss,
                 "layout_built": fresh,
                 "inner_model": {
