@@ -255,8 +255,8 @@ def _fig8b_check(rows: list[dict[str, Any]], fitted: dict[str, dict[str, float]]
                          for r in lda if r["n_a"] in sumt)
         out.append(f"- SUMT time / LDA time ({lda[0]['method']}): {text}.")
     elif not lda:
-        out.append("- LDA is not installed yet: the claim that LDA's computing time is far "
-                   "below SUMT's is not checked here (add `lda` to `--methods`).")
+        out.append("- LDA was not in this run (not installed, or not in `--methods`): the "
+                   "claim that LDA's computing time is far below SUMT's is not checked here.")
     return out
 
 
