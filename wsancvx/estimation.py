@@ -255,6 +255,21 @@ def check_inputs(scenario: Scenario, z: FloatArray, u_prev: FloatArray,
 # ---------------------------------------------------------------- federated KF
 
 
+def time_update(x: FloatArray, P: FloatArray, A: FloatArray, Bu: FloatArray,
+                Q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Equations (5)–(6): x⁻ = A x + B u, P⁻ = A P A' + Q."""
+    return A @ x + Bu, symmetrize(A @ P @ A.T + Q)
+
+
+def information_update(x_pred: FloatArray, P_pred: FloatArray, C: FloatArray, z: FloatArray,
+                       r_var: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Equations (7)–(8) with R = r_var I; returns x(k|k), P(k|k) and P(k|k)⁻¹."""
+    Y_pred = inv_pd(P_pred, "local prediction covariance")
+    Y = symmetrize(Y_pred + C.T @ C / r_var)
+    P = inv_pd(Y, "local information")
+    return P @ (Y_pred @ x_pred + C.T @ z / r_var), P, Y
+
+
 def measurement_vectors(scenario: Scenario, subsystem: Subsystem) -> list[IntArray]:
     """Indices into z of the vectors z_i^1..z_i^h (see the module docstring)."""
     sensors, pois = scenario.measurement_pairs()
@@ -444,9 +459,7 @@ class FederatedKF:
 
     def _local_update(self, lf: _LocalFilter, A: FloatArray, Bu: FloatArray, z: FloatArray,
                       available: BoolArray) -> _LocalResult:
-        # Time update, (5)–(6).
-        P_pred = symmetrize(A @ lf.P @ A.T + lf.Q)
-        x_pred = A @ lf.x + Bu
+        x_pred, P_pred = time_update(lf.x, lf.P, A, Bu, lf.Q)
         z_j, ok = z[lf.index], available[lf.index]
         outlier = np.zeros(len(z_j), dtype=bool)
         keep = ok.copy()
@@ -460,12 +473,7 @@ class FederatedKF:
             self._readmission.record(tested, ~flagged, variance)
             outlier[ok] = flagged
             keep = ok & ~outlier
-        # Measurement update in information form, (7)–(8).
-        C = lf.C[keep]
-        Y_pred = inv_pd(P_pred, "local prediction covariance")
-        Y = symmetrize(Y_pred + C.T @ C / self.r_var)
-        P = inv_pd(Y, "local information")
-        x = P @ (Y_pred @ x_pred + C.T @ z_j[keep] / self.r_var)
+        x, P, Y = information_update(x_pred, P_pred, lf.C[keep], z_j[keep], self.r_var)
         return _LocalResult(x=x, P=P, Y=Y, used=keep, isolated=outlier)
 
     def _detect(self, residual: FloatArray, C: FloatArray, prior: FloatArray) -> BoolArray:
