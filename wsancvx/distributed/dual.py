@@ -148,34 +148,6 @@ def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray | None) -> Fl
     return np.einsum("sij,sij->si", P, views)
 
 
-def _mu(step: ClassStep, lam_members: FloatArray | None) -> FloatArray:
-    """μ_j = Σ_r λ_r ĉ_rj with the multipliers each actuator has received."""
-    if lam_members is None:
-        return np.einsum("sm,smn->sn", step.lam, step.C)
-    return np.einsum("snm,smn->sn", lam_members, step.C)
-
-
-def count_broadcast(step: Any, phase: str, active: BoolArray,
-                    floats: IntArray | int, delivered: BoolArray | None) -> None:
-    """Every real actuator of the active subsystems sends to each of its peers."""
-    cls = step.cls
-    peers = np.where(cls.real & active[:, None], cls.size[:, None] - 1, 0)
-    flt = np.broadcast_to(np.asarray(floats, dtype=np.int64), peers.shape)
-    # what each actuator receives: the floats of every other real member
-    others = (cls.real * flt).sum(axis=1, keepdims=True) - cls.real * flt
-    step.sent_msg[phase] += peers
-    step.sent_flt[phase] += peers * flt
-    if delivered is None:
-        step.recv_msg[phase] += peers
-        step.recv_flt[phase] += np.where(peers > 0, others, 0)
-        return
-    # delivered[s, r, k]: receiver r got k's message (r != k, both real)
-    ok = delivered & cls.real[:, :, None] & cls.real[:, None, :] & active[:, None, None]
-    ok &= ~np.eye(cls.n, dtype=bool)[None]
-    step.recv_msg[phase] += ok.sum(axis=2)
-    step.recv_flt[phase] += (ok * flt[:, None, :]).sum(axis=2)
-
-
 # -------------------------------------------------------------------------- the engine
 class Engine:
     """Runs the two layers on all size classes of one control step.
@@ -200,27 +172,23 @@ class Engine:
         self.channel = channel
 
     # ---------------------------------------------------------------- message counting
-    def _count_to_head(self, step: ClassStep, active: BoolArray, floats: IntArray,
+    @staticmethod
+    def _count_to_head(step: ClassStep, senders: BoolArray, floats: IntArray,
                        delivered: BoolArray) -> None:
-        """Each non-head member sends one message to the head (slot 0)."""
-        cls = step.cls
-        member = cls.real & active[:, None]
-        member[:, 0] = False
-        step.sent_msg["outer"] += member
-        step.sent_flt["outer"] += member * floats
-        got = member & delivered
+        """Each sender (a non-head member) sends one message to its head (slot 0)."""
+        step.sent_msg["outer"] += senders
+        step.sent_flt["outer"] += senders * floats
+        got = senders & delivered
         step.recv_msg["outer"][:, 0] += got.sum(axis=1)
         step.recv_flt["outer"][:, 0] += (got * floats).sum(axis=1)
 
-    def _count_from_head(self, step: ClassStep, active: BoolArray, floats: IntArray,
+    @staticmethod
+    def _count_from_head(step: ClassStep, receivers: BoolArray, floats: IntArray,
                          delivered: BoolArray) -> None:
-        """The head sends one message to each non-head member."""
-        cls = step.cls
-        member = cls.real & active[:, None]
-        member[:, 0] = False
-        step.sent_msg["outer"][:, 0] += member.sum(axis=1)
-        step.sent_flt["outer"][:, 0] += (member * floats).sum(axis=1)
-        got = member & delivered
+        """The head sends one message to each receiver (a non-head member)."""
+        step.sent_msg["outer"][:, 0] += receivers.sum(axis=1)
+        step.sent_flt["outer"][:, 0] += (receivers * floats).sum(axis=1)
+        got = receivers & delivered
         step.recv_msg["outer"] += got
         step.recv_flt["outer"] += got * floats
 
@@ -232,11 +200,11 @@ class Engine:
 
     # ------------------------------------------------------------------- inner layer
     def inner_solve(self, step: ClassStep, active: BoolArray, u: FloatArray,
-                    lam_members: FloatArray | None, views: FloatArray | None
+                    views: FloatArray | None
                     ) -> tuple[FloatArray, FloatArray | None, IntArray]:
         """Iterate the inner layer on the active subsystems until their outputs settle."""
         cls, s = step.cls, self.settings
-        mu = _mu(step, lam_members)
+        mu = np.einsum("sm,smn->sn", step.lam, step.C)  # μ_j = Σ_r λ_r ĉ_rj
         running = active.copy()
         count = np.zeros(len(active), dtype=np.int64)
         lossy = views is not None
@@ -259,7 +227,13 @@ class Engine:
                 count_broadcast(step, "inner", running, 1, delivered)
             count += running
             u = new
-            running &= change > s.tol_inner * scale
+            unsettled = change > s.tol_inner * scale
+            if lossy:
+                assert views is not None
+                # Keep exchanging until every copy an actuator holds is the current value.
+                stale = np.max(np.abs(views - u[:, None, :]), axis=(1, 2))
+                unsettled |= stale > s.tol_inner * scale
+            running &= unsettled
         if not lossy:
             # every round of a lossless run delivers each actuator's value to each peer
             rounds = count[:, None] * step.cls.real
@@ -269,15 +243,15 @@ class Engine:
         return u, views, count
 
     # ------------------------------------------------------------------- evaluation
-    def bundles(self, step: ClassStep, u: FloatArray, lam_members: FloatArray | None,
-                views: FloatArray | None) -> dict[str, FloatArray]:
+    def bundles(self, step: ClassStep, u: FloatArray, views: FloatArray | None
+                ) -> dict[str, FloatArray]:
         """What each member computes from its own information and sends to the head."""
         cls = step.cls
         in_row = step.in_row
         us = np.where(in_row, u, 1.0)
         inv2 = 1.0 / (us * us)
         terms = step.C * inv2[:, None, :]  # (S, m, n)
-        mu = _mu(step, lam_members)
+        mu = np.einsum("sm,smn->sn", step.lam, step.C)  # μ_j = Σ_r λ_r ĉ_rj
         Pu = _peer_products(cls.P, u, views)
         grad = 2.0 * (Pu + step.q) - 2.0 * mu * inv2 / us
         curv = 2.0 * np.diagonal(cls.P, axis1=1, axis2=2) + 6.0 * mu * inv2 * inv2
@@ -286,9 +260,8 @@ class Engine:
         at_hi = (u >= step.hi - 1e-12 * width) & (grad < 0)
         status = np.where(at_hi, 1.0, np.where(at_lo, -1.0, 0.0))
         status[~cls.real] = 1.0  # padding is fixed
-        lam_j = step.lam[:, :, None] if lam_members is None else np.swapaxes(lam_members, 1, 2)
         j_share = u * Pu + 2.0 * step.q * u
-        lagr_share = j_share + np.sum(lam_j * terms, axis=1)
+        lagr_share = j_share + np.einsum("sm,smn->sn", step.lam, terms)
         fw = np.maximum(grad * (u - step.lo), grad * (u - step.hi))
         return {"terms": terms, "grad": grad, "curv": curv, "status": status,
                 "j_share": j_share, "r_share": lagr_share - fw}
@@ -355,14 +328,13 @@ class Engine:
         S, n = step.u.shape
         lossy = not ch.lossless
         views = np.repeat(step.u[:, None, :], n, axis=1) if lossy else None
-        lam_members = np.repeat(step.lam[:, None, :], n, axis=1) if lossy else None
         rho = np.full(S, s.rho0)
         extend = np.ones(S, dtype=bool)
         last = np.ones(S, dtype=bool)
-        u, views, count = self.inner_solve(step, last, step.u, lam_members, views)
+        u, views, count = self.inner_solve(step, last, step.u, views)
         step.inner += count
         step.outer += 1
-        b, h = self._to_head(step, last, self.bundles(step, u, lam_members, views), None)
+        b, h = self._to_head(step, last, self.bundles(step, u, views))
         step.u = u
         done = (h["gap"] <= s.tol_gap) & (h["viol"] <= s.tol_violation)
         while True:
@@ -372,14 +344,14 @@ class Engine:
                 u_head = step.u if views is None else views[:, 0, :]
                 proposal = self.dual_step(step, b, h, u_head, rho, extend)
                 step.lam = np.where(active[:, None], proposal, step.lam)
-            lam_members = self._reply(step, last, active, lam_members)
+            self._reply(step, last, active)
             if not np.any(active):
                 break
-            u_t, views_t, count = self.inner_solve(step, active, step.u, lam_members, views)
+            u_t, views_t, count = self.inner_solve(step, active, step.u, views)
             step.inner += count
             step.outer += active
-            b_t, h_t = self._to_head(step, active, self.bundles(step, u_t, lam_members,
-                                                                 views_t), b)
+            b_t, h_t = self._to_head(step, active,
+                                     self.bundles(step, u_t, views_t))
             noise = 1e-12 * (1.0 + np.abs(h["R"]))
             accept = active & (h_t["R"] >= h["R"] - noise)
             reject = active & ~accept
@@ -400,45 +372,40 @@ class Engine:
         step.gap = h["gap"]
         step.viol = h["viol"]
 
-    def _to_head(self, step: ClassStep, active: BoolArray, b: dict[str, FloatArray],
-                 previous: dict[str, FloatArray] | None
+    def _to_head(self, step: ClassStep, active: BoolArray, b: dict[str, FloatArray]
                  ) -> tuple[dict[str, FloatArray], dict[str, FloatArray]]:
-        """Members send their bundles; a lost bundle leaves the head with the last one."""
+        """Members send their bundles to the head, resending any that are lost."""
         floats = step.rows_per_actuator + BUNDLE_FIXED_FLOATS
-        delivered = self.channel.delivered(step.u.shape)
-        delivered[:, 0] = True  # the head's own bundle is local
-        self._count_to_head(step, active, floats, delivered)
-        if previous is not None and not self.channel.lossless:
-            b = {k: np.where(_member_mask(delivered, v), v, previous[k]) for k, v in b.items()}
+        self._until_delivered(step, active, floats, self._count_to_head)
         return b, self.head_view(step, b)
 
-    def _reply(self, step: ClassStep, notify: BoolArray, active: BoolArray,
-               lam_members: FloatArray | None) -> FloatArray | None:
+    def _until_delivered(self, step: ClassStep, active: BoolArray, floats: IntArray,
+                         count: Any) -> None:
+        """One message per non-head member (to or from the head), repeated until it arrives.
+
+        The outer layer's decisions need every member's current values, so a lost bundle or
+        answer is sent again in the next round; every attempt is counted.
+        """
+        waiting = step.cls.real & active[:, None]
+        waiting[:, 0] = False  # the head's own values are local
+        while np.any(waiting):
+            delivered = self.channel.delivered(step.u.shape)
+            count(step, waiting, floats, delivered)
+            waiting &= ~delivered
+
+    def _reply(self, step: ClassStep, notify: BoolArray, active: BoolArray) -> None:
         """The head answers the members of the last round: new multipliers or a stop notice.
 
-        Under loss a member that misses the answer keeps its last multipliers (the stop and
-        accept/reject verdicts are treated as acknowledged control traffic).
+        Lost answers are sent again until they arrive, so every member works with the
+        head's current multipliers.
         """
         floats = np.where(active[:, None], step.rows_per_actuator, 0)
-        delivered = self.channel.delivered(step.u.shape)
-        delivered[:, 0] = True
-        self._count_from_head(step, notify, floats, delivered)
-        if lam_members is None:
-            return None
-        take = delivered & active[:, None]
-        return np.where(take[:, :, None], step.lam[:, None, :], lam_members)
+        self._until_delivered(step, notify, floats, self._count_from_head)
 
 
 def _bcast(mask: BoolArray, like: FloatArray) -> BoolArray:
     """Broadcast a per-subsystem mask (S,) against an array (S, ...)."""
     return mask.reshape(mask.shape + (1,) * (like.ndim - 1))
-
-
-def _member_mask(delivered: BoolArray, like: FloatArray) -> BoolArray:
-    """Broadcast a per-member delivery mask (S, n) against a bundle field."""
-    if like.ndim == 2:
-        return delivered
-    return delivered[:, None, :]  # terms are (S, m, n)
 
 
 def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int | None = None
