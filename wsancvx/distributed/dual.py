@@ -148,6 +148,27 @@ def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray | None) -> Fl
     return np.einsum("sij,sij->si", P, views)
 
 
+def count_broadcast(step: Any, phase: str, active: BoolArray,
+                    floats: IntArray | int, delivered: BoolArray | None) -> None:
+    """Every real actuator of the active subsystems sends to each of its peers."""
+    cls = step.cls
+    peers = np.where(cls.real & active[:, None], cls.size[:, None] - 1, 0)
+    flt = np.broadcast_to(np.asarray(floats, dtype=np.int64), peers.shape)
+    # what each actuator receives: the floats of every other real member
+    others = (cls.real * flt).sum(axis=1, keepdims=True) - cls.real * flt
+    step.sent_msg[phase] += peers
+    step.sent_flt[phase] += peers * flt
+    if delivered is None:
+        step.recv_msg[phase] += peers
+        step.recv_flt[phase] += np.where(peers > 0, others, 0)
+        return
+    # delivered[s, r, k]: receiver r got k's message (r != k, both real)
+    ok = delivered & cls.real[:, :, None] & cls.real[:, None, :] & active[:, None, None]
+    ok &= ~np.eye(cls.n, dtype=bool)[None]
+    step.recv_msg[phase] += ok.sum(axis=2)
+    step.recv_flt[phase] += (ok * flt[:, None, :]).sum(axis=2)
+
+
 # -------------------------------------------------------------------------- the engine
 class Engine:
     """Runs the two layers on all size classes of one control step.
