@@ -1,0 +1,79 @@
+"""The ``wsancvx compare`` sub-command (registered with :mod:`wsancvx.cli`).
+
+``wsancvx compare [--suite gap|scaling|paper|all] [--quick] [--executor serial|processes|dask]
+[--scheduler ADDRESS] [--workers N] [--results DIR]`` runs the suites' missing cells, writes
+each suite's tidy table (``DIR/<suite>.parquet``), tables and figures (``DIR/<suite>/``) and
+assembles ``DIR/REPORT.md``. Heavy imports happen only when the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from wsancvx.cli import EXIT_OK, EXTRA_COMMANDS
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Options of ``wsancvx compare``."""
+    from comparisons.executors import EXECUTORS
+    from comparisons.suites import SUITES
+
+    parser.description = "run comparison suites and write results/REPORT.md"
+    parser.add_argument("--suite", default="all", choices=(*SUITES, "all"),
+                        help="suite to run (default: all)")
+    parser.add_argument("--quick", action="store_true",
+                        help="small instance sets (about two minutes for all suites)")
+    parser.add_argument("--executor", default="serial", choices=EXECUTORS,
+                        help="where cells run (default: serial)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="address of a running Dask scheduler (implies --executor dask)")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="local worker processes (processes, Dask LocalCluster)")
+    parser.add_argument("--results", default="results", metavar="DIR",
+                        help="results folder (default: results)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the requested suites and write the report."""
+    from comparisons.executors import run_cells
+    from comparisons.report import build_report, save_section
+    from comparisons.store import ResultStore
+    from comparisons.suites import SUITES, SuiteNotAvailable, load_suite
+    from wsancvx.errors import WsancvxError
+
+    if args.workers is not None and args.workers < 1:
+        raise WsancvxError("--workers must be >= 1")
+    names = list(SUITES) if args.suite == "all" else [args.suite]
+    root = Path(args.results)
+    store = ResultStore(root)
+    missing: list[str] = []
+    for name in names:
+        try:
+            suite = load_suite(name)
+        except SuiteNotAvailable as exc:
+            if args.suite != "all":
+                raise
+            print(f"wsancvx compare: {exc}; skipped", file=sys.stderr)
+            missing.append(name)
+            continue
+        start = time.perf_counter()
+        cells = suite.cells(args.quick)
+        rows = run_cells(cells, store, executor=args.executor, scheduler=args.scheduler,
+                         workers=args.workers, progress=not args.no_progress)
+        store.write_table(suite.NAME, rows)
+        section = suite.finish(rows, args.quick, root / suite.NAME)
+        save_section(root, suite.NAME, section)
+        print(f"{suite.NAME}: {len(cells)} cells, {len(rows)} rows, "
+              f"{time.perf_counter() - start:.1f} s -> {root / suite.NAME}")
+    command = "wsancvx compare" + ("" if args.suite == "all" else f" --suite {args.suite}")
+    command += " --quick" if args.quick else ""
+    report = build_report(root, order=list(SUITES), command=command, missing=missing)
+    print(f"report: {report}")
+    return EXIT_OK
+
+
+EXTRA_COMMANDS["compare"] = (configure, run)

@@ -1,0 +1,269 @@
+"""The ``scaling`` suite: Fig. 8 — LDA against SUMT (and the other methods) as n grows.
+
+Scenarios are ``scaled-N`` (n_a = n_p = N, node density of Table I kept constant by growing
+the ROI and n_s with N). One cell is one short closed loop (:func:`wsancvx.simulation.simulate`,
+parallel events, ``estimator="true"`` so that the comparison is about the controller, not the
+filter) of one method on one (N, seed); it returns one row per control step with J(k), the
+method's set-up and solve time, iterations and messages. The same scenario seed gives the same
+noise and events for every method, so
+
+    ΔJ(k) = (J(k) − J_s(k)) / J_s(0) × 100 %
+
+compares a method's trajectory with SUMT's (J_s) step by step, as Fig. 8(a) does; the
+simulator's records start at k = 1, so J_s(0) is SUMT's J at the first step. Fig. 8(a)
+reports |ΔJ| < 8 % for LDA, Fig. 8(b) that LDA computes faster than SUMT.
+
+Methods too slow at a size are skipped there (:data:`METHOD_MAX_N`) and the report says so.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comparisons.store import Cell, Row
+
+NAME = "scaling"
+FUNC = "comparisons.suites.scaling:run_loop"
+BASELINE = "sumt"
+#: Methods of Fig. 8 and the centralized references, in plotting order.
+METHODS = ("lda", "sumt", "clarabel", "ipopt", "lda-paper")
+#: Largest N at which a method is run (None: every size). Measured at N = 3000 on the
+#: 2-core machine: Ipopt ≈ 0.5 s per step, Clarabel 17 s to compile then ≈ 1.2 s per step,
+#: SUMT ≈ 20 s per step; all fit a 5-step loop, so nothing is capped at present.
+METHOD_MAX_N: dict[str, int | None] = {}
+#: Paper's bound on |ΔJ| of LDA against SUMT (Fig. 8(a)), in percent.
+PAPER_DELTA_J_PERCENT = 8.0
+
+
+def plan(quick: bool) -> list[tuple[int, list[int], int]]:
+    """(N, seeds, steps) of each size: quick 30 to 300; full 30 to 3000."""
+    if quick:
+        return [(30, [0], 5), (100, [0], 5), (300, [0], 5)]
+    return [(30, [0, 1, 2], 10), (100, [0, 1, 2], 10), (300, [0, 1, 2], 10),
+            (1000, [0, 1], 10), (3000, [0], 5)]
+
+
+def methods() -> list[str]:
+    """The installed methods of :data:`METHODS`."""
+    from wsancvx.solvers import available_methods
+
+    installed = available_methods()
+    return [m for m in METHODS if m in installed]
+
+
+def skipped(quick: bool) -> list[tuple[str, int]]:
+    """(method, N) pairs left out by :data:`METHOD_MAX_N`."""
+    out = []
+    for n, _, _ in plan(quick):
+        for method in methods():
+            cap = METHOD_MAX_N.get(method)
+            if cap is not None and n > cap:
+                out.append((method, n))
+    return out
+
+
+def cells(quick: bool) -> list[Cell]:
+    """One cell per (N, seed, method); cells of one scenario are adjacent (shared build)."""
+    out = []
+    left_out = set(skipped(quick))
+    for n, seeds, steps in plan(quick):
+        for seed in seeds:
+            for method in methods():
+                if (method, n) in left_out:
+                    continue
+                out.append(Cell(NAME, FUNC, {"n": n, "seed": seed, "method": method,
+                                             "steps": steps, "estimator": "true"}))
+    return out
+
+
+@lru_cache(maxsize=1)
+def _scenario(n: int, seed: int) -> Any:
+    """The scaled-N scenario (one kept: building N = 3000 takes about a minute here)."""
+    from wsancvx.scenario import build_scenario, preset
+
+    return build_scenario(preset(f"scaled-{n}"), seed)
+
+
+def run_loop(n: int, seed: int, method: str, steps: int, estimator: str = "true") -> list[Row]:
+    """Run one closed loop and return one row per control step."""
+    from wsancvx.simulation import SimulationConfig, simulate
+
+    scenario = _scenario(n, seed)
+    result = simulate(scenario, SimulationConfig(steps=steps, controller=method,
+                                                 estimator=estimator, events="parallel"))
+    keys = ("k", "J", "J1", "J2", "status", "iterations_outer", "iterations_inner",
+            "messages", "setup_time_s", "solve_time_s", "n_delay_rows", "relaxed_rows")
+    return [{"n": n, "n_a": scenario.n_a, "n_p": scenario.n_p, "seed": seed,
+             "method": method, "steps": steps, "estimator": estimator,
+             "loop_wall_time_s": result.wall_time_s, **{key: rec[key] for key in keys}}
+            for rec in result.records]
+
+
+# ------------------------------------------------------------------ analysis
+def delta_j(frame: Any, baseline: str = BASELINE) -> Any:
+    """ΔJ(k) in percent of every method against ``baseline`` on the same (n, seed, k)."""
+    base = frame[frame["method"] == baseline][["n", "seed", "k", "J"]].rename(
+        columns={"J": "J_s"})
+    first = (base.sort_values("k").groupby(["n", "seed"], as_index=False).first()
+             [["n", "seed", "J_s"]].rename(columns={"J_s": "J_s0"}))
+    merged = frame[frame["method"] != baseline].merge(base, on=["n", "seed", "k"])
+    merged = merged.merge(first, on=["n", "seed"])
+    merged["delta_J_percent"] = 100.0 * (merged["J"] - merged["J_s"]) / merged["J_s0"]
+    return merged[["n", "seed", "k", "method", "J", "J_s", "J_s0", "delta_J_percent"]]
+
+
+def time_table(frame: Any) -> Any:
+    """Per (N, method): time per control step and its parts, iterations, messages."""
+    import pandas as pd
+
+    frame = frame.assign(step_time_s=frame["setup_time_s"] + frame["solve_time_s"])
+    records = []
+    for (n, method), part in frame.groupby(["n", "method"], sort=True):
+        later = part[part["k"] > 1]
+        records.append({
+            "N": n, "method": method, "seeds": part["seed"].nunique(), "steps": len(part),
+            "mean step ms": 1e3 * part["step_time_s"].mean(),
+            "median re-solve ms (k>1)": 1e3 * _median(later["solve_time_s"]),
+            "first set-up ms": 1e3 * part[part["k"] == 1]["setup_time_s"].mean(),
+            "median outer it.": _median(part["iterations_outer"]),
+            "median inner it.": _median(part["iterations_inner"]),
+            "median messages": _median(part["messages"]),
+            "statuses": ", ".join(f"{s} {c}" for s, c in part["status"].value_counts().items()),
+        })
+    table = pd.DataFrame.from_records(records)
+    if table.empty:
+        return table
+    base = table[table["method"] == BASELINE].set_index("N")["mean step ms"]
+    table[f"{BASELINE} / method (time)"] = [
+        base.get(n, math.nan) / t if t > 0 else math.nan
+        for n, t in zip(table["N"], table["mean step ms"], strict=True)]
+    return table
+
+
+def delta_table(deltas: Any) -> Any:
+    """Per (N, method): max |ΔJ|, mean ΔJ and whether |ΔJ| < 8 % (Fig. 8(a)'s claim)."""
+    import pandas as pd
+
+    records = []
+    for (n, method), part in deltas.groupby(["n", "method"], sort=True):
+        worst = float(part["delta_J_percent"].abs().max())
+        records.append({"N": n, "method": method, "steps compared": len(part),
+                        "max abs ΔJ %": worst,
+                        "mean ΔJ %": float(part["delta_J_percent"].mean()),
+                        f"< {PAPER_DELTA_J_PERCENT:g} %": worst < PAPER_DELTA_J_PERCENT})
+    return pd.DataFrame.from_records(records)
+
+
+def _median(series: Any) -> float:
+    values = np.asarray(series.dropna(), dtype=np.float64)
+    return float(np.median(values)) if values.size else math.nan
+
+
+# ------------------------------------------------------------------ finish
+def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
+    """Write ``steps.csv``, ``time.{csv,md}``, ``delta_j.{csv,md}``, ``fig8.{png,pdf}``."""
+    import pandas as pd
+
+    from comparisons.report import markdown_table, write_tables
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = pd.DataFrame.from_records(rows)
+    if frame.empty:
+        return "## scaling\n\nNo runs.\n"
+    keep = [c for c in frame.columns if not c.startswith("version_")
+            and c not in ("platform", "cpu", "cores", "blas", "python")]
+    write_tables(frame[keep], out_dir, "steps")
+    times = time_table(frame)
+    write_tables(times, out_dir, "time")
+    has_baseline = BASELINE in set(frame["method"])
+    deltas = delta_j(frame) if has_baseline else pd.DataFrame()
+    summary = delta_table(deltas) if has_baseline else pd.DataFrame()
+    if has_baseline:
+        write_tables(deltas, out_dir, "delta_j_steps")
+        write_tables(summary, out_dir, "delta_j")
+    _figure(frame, deltas, out_dir)
+    return _section(frame, times, summary, quick, out_dir, markdown_table)
+
+
+def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from comparisons.report import save_figure
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    if len(deltas):
+        lda = deltas[deltas["method"] == "lda"]
+        shown = lda if len(lda) else deltas[deltas["method"] == deltas["method"].iloc[0]]
+        label = shown["method"].iloc[0] if len(shown) else "-"
+        colours = plt.get_cmap("viridis")(np.linspace(0, 0.9, max(1, shown["n"].nunique())))
+        for colour, (n, part) in zip(colours, shown.groupby("n"), strict=False):
+            for index, (_, run) in enumerate(part.groupby("seed")):
+                left.plot(run["k"], run["delta_J_percent"], color=colour, lw=1.2,
+                          marker="o", ms=3, label=f"N = {n}" if index == 0 else None)
+        for bound in (PAPER_DELTA_J_PERCENT, -PAPER_DELTA_J_PERCENT):
+            left.axhline(bound, color="grey", ls="--", lw=0.8)
+        left.set_title(f"(a) ΔJ(k) of {label} against {BASELINE} (dashed: ±8 %)")
+        left.legend(fontsize=7)
+    else:
+        left.set_title(f"(a) ΔJ(k): {BASELINE} not installed")
+    left.set_xlabel("control step k")
+    left.set_ylabel("ΔJ(k)  (%)")
+    per_step = (frame.assign(t=frame["setup_time_s"] + frame["solve_time_s"])
+                .groupby(["method", "n"])["t"].mean().reset_index())
+    for method in [m for m in METHODS if m in set(per_step["method"])]:
+        part = per_step[per_step["method"] == method]
+        right.plot(part["n"], part["t"].clip(lower=1e-6), marker="o", label=method)
+    right.set_xscale("log")
+    right.set_yscale("log")
+    right.set_xlabel("N = n_a = n_p")
+    right.set_ylabel("mean set-up + solve time per control step (s)")
+    right.set_title("(b) computing time per control step")
+    right.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, out_dir, "fig8")
+
+
+def _section(frame: Any, times: Any, summary: Any, quick: bool, out_dir: Path,
+             table: Any) -> str:
+    base = out_dir.name
+    mode = "quick" if quick else "full"
+    command = "wsancvx compare --suite scaling" + (" --quick" if quick else "")
+    sizes = sorted(frame["n"].unique())
+    lines = [
+        "## scaling",
+        "",
+        f"Mode: **{mode}** (`{command}`). Scenarios `scaled-N` (n_a = n_p = N, constant node "
+        f"density) for N = {', '.join(map(str, sizes))}; closed loops of "
+        f"{', '.join(sorted({str(s) for s in frame['steps']}))} steps, parallel events, true "
+        "state (`estimator=\"true\"`), same noise for every method. Times are the methods' own "
+        "set-up + solve times per control step on this machine (one process; LDA's actuators "
+        "are simulated in that process, so its time is the sum over actuators, not the "
+        "parallel time of a real network).",
+    ]
+    left_out = skipped(quick)
+    if left_out:
+        lines += ["", "Skipped as too slow: " + ", ".join(f"{m} at N = {n}"
+                                                          for m, n in left_out) + "."]
+    lines += ["", "### Fig. 8(b): time per control step", "",
+              table(times.drop(columns=["statuses"])), "",
+              "Statuses per (N, method): " + "; ".join(
+                  f"N={n} {m}: {s}" for n, m, s in
+                  zip(times["N"], times["method"], times["statuses"], strict=True)) + "."]
+    if len(summary):
+        lines += ["", f"### Fig. 8(a): ΔJ against {BASELINE}", "",
+                  f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary)]
+    else:
+        lines += ["", f"ΔJ not computed: {BASELINE} is not installed."]
+    lines += ["", f"Tables: [{base}/time.md]({base}/time.md), [{base}/delta_j.md]"
+                  f"({base}/delta_j.md), per step [{base}/steps.csv]({base}/steps.csv), "
+                  f"[{base}/delta_j_steps.csv]({base}/delta_j_steps.csv).", "",
+              f"![Fig. 8]({base}/fig8.png) ([PDF]({base}/fig8.pdf))"]
+    return "\n".join(lines) + "\n"
