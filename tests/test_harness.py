@@ -1,0 +1,308 @@
+"""The comparison harness: honest gap numbers, resumable runs, Dask = serial, atomic writes."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparisons import executors
+from comparisons.executors import run_cells
+from comparisons.store import Cell, ResultStore
+from comparisons.suites import gap, load_suite, shifted_geometric_mean
+from wsancvx.reference import tolerance
+
+REPO = Path(__file__).resolve().parents[1]
+TIMING = ("setup_time_s", "solve_time_s", "wall_time_s", "total_time_s", "loop_wall_time_s")
+
+
+def _small_gap_cells() -> list[Cell]:
+    """Table I seed 0 at step 1 in every variant, and seed 1 at step 2 (an instance where
+    Clarabel reports optimal_inaccurate), for every installed method."""
+    chosen = []
+    for cell in gap.cells(quick=True):
+        a = cell.args
+        if a["preset"] != "paper":
+            continue
+        if (a["seed"], a["step"]) == (0, 1) or (a["seed"], a["step"], a["variant"]) == (
+                1, 2, "original"):
+            chosen.append(cell)
+    return chosen
+
+
+@pytest.fixture(scope="module")
+def gap_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[ResultStore, list[Cell], list]:
+    store = ResultStore(tmp_path_factory.mktemp("gap"))
+    cells = _small_gap_cells()
+    rows = run_cells(cells, store, progress=False)
+    return store, cells, rows
+
+
+# ------------------------------------------------------------------ gap numbers
+def test_gap_numbers_agree_with_independent_recomputation(gap_run: Any) -> None:
+    _, _, rows = gap_run
+    assert rows, "the sweep produced no rows"
+    by_instance: dict[tuple, dict[str, dict]] = {}
+    for row in rows:
+        key = (row["preset"], row["seed"], row["step"], row["variant"], row["overrides"])
+        by_instance.setdefault(key, {})[row["method"]] = row
+
+    recomputed = []
+    for (preset, seed, step, variant, overrides), runs in by_instance.items():
+        problem = gap.build_instance(preset, seed, step, variant, json.loads(overrides))
+        assert problem is not None
+        feasible = problem.feasibility().feasible
+        # The reference objective, re-evaluated from the reference method's stored output.
+        any_row = next(iter(runs.values()))
+        j_ref = math.nan
+        if feasible:
+            ref_row = runs[any_row["reference_method"]]
+            u_ref = np.asarray(ref_row["u"])
+            assert problem.max_violation(u_ref) <= gap.REFERENCE_VIOLATION
+            j_ref = problem.objective(u_ref)
+            assert j_ref == pytest.approx(any_row["reference_objective"], rel=1e-12)
+            assert j_ref >= any_row["reference_lower_bound"] - 1e-9 * abs(j_ref)
+        for method, row in runs.items():
+            assert row["instance_hash"] == gap.instance_hash(problem)
+            assert row["feasible"] == feasible
+            tol = tolerance(method)
+            if row["u"] is None:
+                success = (not feasible) and row["status"] == "infeasible"
+            else:
+                u = np.asarray(row["u"])
+                objective, violation = problem.objective(u), problem.max_violation(u)
+                assert objective == pytest.approx(row["objective"], rel=1e-12)
+                assert violation == pytest.approx(row["max_violation"], rel=1e-9, abs=1e-15)
+                rel_gap = (objective - j_ref) / max(1.0, abs(j_ref))
+                assert rel_gap == pytest.approx(row["rel_gap"], rel=1e-9, abs=1e-15)
+                success = feasible and rel_gap <= tol.objective and violation <= tol.violation
+            recomputed.append({"method": method, "feasible": feasible, "success": success,
+                               "group": "delay rows" if problem.m_delay else "delay-free"})
+
+    # The suite's summary table reports the same success rates.
+    frame = gap.judged_frame(rows)
+    summary = gap.summarize(frame).set_index(["group", "method"])
+    ours = pd.DataFrame(recomputed)
+    feasible_runs = ours[ours["feasible"]]
+    for (group, method), part in feasible_runs.groupby(["group", "method"]):
+        assert summary.loc[(group, method), "success %"] == pytest.approx(
+            100.0 * part["success"].mean())
+        assert summary.loc[(group, method), "runs"] == len(part)
+    infeasible = gap.summarize_infeasible(frame).set_index("method")
+    for method, part in ours[~ours["feasible"]].groupby("method"):
+        assert infeasible.loc[method, "reported infeasible %"] == pytest.approx(
+            100.0 * part["success"].mean())
+
+
+def test_judge_claims_and_verdicts() -> None:
+    base = {"method": "ipopt", "feasible": True, "reference_objective": 100.0, "u": [1.0],
+            "max_violation": 0.0}
+    assert gap.judge({**base, "status": "optimal", "rel_gap": 1e-9})["correct"] is True
+    wrong = gap.judge({**base, "status": "optimal", "rel_gap": 1e-3})
+    assert (wrong["verdict"], wrong["success"], wrong["correct"]) == ("failed", False, False)
+    honest = gap.judge({**base, "status": "iteration_limit", "rel_gap": 1e-3})
+    assert (honest["success"], honest["correct"]) == (False, True)
+    infeasible = {**base, "feasible": False, "u": None, "rel_gap": math.nan}
+    assert gap.judge({**infeasible, "status": "infeasible"})["success"] is True
+    assert gap.judge({**infeasible, "status": "optimal"})["correct"] is False
+    assert gap.judge({**base, "reference_objective": math.nan, "status": "optimal",
+                      "rel_gap": math.nan})["verdict"] == "unjudged"
+
+
+def test_shifted_geometric_mean() -> None:
+    assert shifted_geometric_mean([1.0, 4.0], shift=0.0) == pytest.approx(2.0)
+    assert shifted_geometric_mean([0.0, 0.0], shift=0.01) == pytest.approx(0.0, abs=1e-15)
+    # The shift damps small values: 0.1 ms and 1 ms are nearly alike with a 10 ms shift.
+    assert shifted_geometric_mean([1e-4, 1e-3], 0.01) == pytest.approx(5.5e-4, rel=0.02)
+
+
+# ------------------------------------------------------------------ resuming
+def test_rerun_after_lost_cells_recomputes_only_those(gap_run: Any,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    store, cells, rows = gap_run
+    lost = cells[::4]
+    for cell in lost:
+        store._path(cell).unlink()
+    calls: list[str] = []
+    real = executors.run_cell
+
+    def counting(func: str, args: dict) -> list:
+        calls.append(json.dumps(args, sort_keys=True))
+        return real(func, args)
+
+    monkeypatch.setattr(executors, "run_cell", counting)
+    again = run_cells(cells, store, progress=False)
+    assert sorted(calls) == sorted(json.dumps(c.args, sort_keys=True) for c in lost)
+    assert len(again) == len(rows)
+    _assert_same_table(again, rows)
+    calls.clear()
+    run_cells(cells, store, progress=False)
+    assert calls == []
+
+
+HELPER = textwrap.dedent('''
+    import time
+
+    def slow(i, delay):
+        time.sleep(delay)
+        return [{"i": i, "square": i * i}]
+''')
+
+
+def test_killed_run_resumes_with_missing_cells_only(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "harness_helper.py").write_text(HELPER)
+    root = tmp_path / "results"
+    cells = [Cell("demo", "harness_helper:slow", {"i": i, "delay": 0.25}) for i in range(12)]
+    script = textwrap.dedent(f'''
+        from comparisons.executors import run_cells
+        from comparisons.store import Cell, ResultStore
+        cells = [Cell("demo", "harness_helper:slow", {{"i": i, "delay": 0.25}})
+                 for i in range(12)]
+        run_cells(cells, ResultStore({str(root)!r}), progress=False)
+    ''')
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)])}
+    process = subprocess.Popen([sys.executable, "-c", script], env=env)
+    cache = root / "cache" / "demo"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(list(cache.glob("*.json"))) < 3:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)  # no clean-up handlers run: a real crash
+    process.wait()
+    done = list(cache.glob("*.json"))
+    assert 3 <= len(done) < len(cells), "the run was not interrupted midway"
+    for path in done:  # every cache file that exists is complete
+        assert json.loads(path.read_text())["rows"]
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    calls: list[int] = []
+    real = executors.run_cell
+
+    def counting(func: str, args: dict) -> list:
+        calls.append(args["i"])
+        return real(func, args)
+
+    monkeypatch.setattr(executors, "run_cell", counting)
+    rows = run_cells(cells, ResultStore(root), progress=False)
+    assert len(calls) == len(cells) - len(done)
+    assert [row["square"] for row in rows] == [i * i for i in range(12)]
+
+
+def test_exception_midway_keeps_finished_cells(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "harness_helper.py").write_text(HELPER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    store = ResultStore(tmp_path / "results")
+    cells = [Cell("demo", "harness_helper:slow", {"i": i, "delay": 0.0}) for i in range(6)]
+    real = executors.run_cell
+    calls: list[int] = []
+
+    def failing_after_four(func: str, args: dict) -> list:
+        calls.append(args["i"])
+        if len(calls) > 4:
+            raise RuntimeError("simulated crash")
+        return real(func, args)
+
+    monkeypatch.setattr(executors, "run_cell", failing_after_four)
+    with pytest.raises(RuntimeError):
+        run_cells(cells, store, progress=False)
+    assert sum(store.has(c) for c in cells) == 4
+    calls.clear()
+    monkeypatch.setattr(executors, "run_cell", lambda f, a: (calls.append(a["i"]), real(f, a))[1])
+    run_cells(cells, store, progress=False)
+    assert calls == [4, 5]
+
+
+# ------------------------------------------------------------------ Dask
+def test_dask_local_cluster_gives_the_serial_table(gap_run: Any, tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    _, cells, serial = gap_run
+    distributed = run_cells(cells, ResultStore(tmp_path), executor="dask", workers=2,
+                            progress=False)
+    _assert_same_table(distributed, serial)
+
+
+def _assert_same_table(left: list, right: list) -> None:
+    a, b = pd.DataFrame(left), pd.DataFrame(right)
+    assert list(a["cell_id"]) == list(b["cell_id"])
+    assert list(a["status"]) == list(b["status"])
+    numeric = [c for c in a.select_dtypes("number").columns if c not in TIMING]
+    assert "objective" in numeric and "rel_gap" in numeric
+    pd.testing.assert_frame_equal(a[numeric], b[numeric], rtol=1e-9, atol=1e-12)
+    us_a = [np.asarray(u if u is not None else []) for u in a["u"]]
+    us_b = [np.asarray(u if u is not None else []) for u in b["u"]]
+    for x, y in zip(us_a, us_b, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------ atomic writes
+def test_store_writes_are_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    store = ResultStore(tmp_path)
+    cell = Cell("demo", "harness_helper:slow", {"i": 1})
+    store.save(cell, [{"value": 1}])
+    path = store._path(cell)
+    before = path.read_bytes()
+
+    def broken_replace(src: str, dst: str) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError):
+        store.save(cell, [{"value": 2}])
+    with pytest.raises(OSError):
+        store.save(Cell("demo", "harness_helper:slow", {"i": 2}), [{"value": 3}])
+    monkeypatch.undo()
+    assert path.read_bytes() == before  # the old file is intact
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]  # no temporaries
+
+    table = store.write_table("demo", [{"a": 1.0}])
+    old = table.read_bytes()
+
+    def half_written(self: pd.DataFrame, target: str, **_: Any) -> None:
+        Path(target).write_bytes(b"PAR1 truncated")
+        raise RuntimeError("killed while writing")
+
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", half_written)
+    with pytest.raises(RuntimeError):
+        store.write_table("demo", [{"a": 2.0}])
+    monkeypatch.undo()
+    assert table.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir() if p.is_file()] == [table.name]
+
+
+# ------------------------------------------------------------------ command
+def test_compare_command_writes_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from comparisons.suites import scaling
+    from wsancvx.cli import main
+
+    monkeypatch.setattr(scaling, "plan", lambda quick: [(30, [0], 3)])
+    root = tmp_path / "results"
+    assert main(["compare", "--suite", "scaling", "--quick", "--no-progress",
+                 "--results", str(root)]) == 0
+    report = (root / "REPORT.md").read_text()
+    assert "## scaling" in report and "## Tolerances" in report
+    assert "scaling/fig8.png" in report
+    for name in ("fig8.png", "fig8.pdf", "time.csv", "time.md", "delta_j.md"):
+        assert (root / "scaling" / name).stat().st_size > 0
+    assert (root / "scaling.parquet").is_file()
+    frame = pd.read_parquet(root / "scaling.parquet")
+    assert {"git_commit", "cpu", "blas", "seed", "version_numpy"} <= set(frame.columns)
+
+    with pytest.raises(SystemExit) as exit_info:  # argparse's one-line error
+        main(["compare", "--suite", "nope", "--results", str(root)])
+    assert exit_info.value.code == 2
+    monkeypatch.setitem(load_suite.__globals__["SUITES"], "paper", "comparisons.no_such_paper")
+    assert main(["compare", "--suite", "paper", "--results", str(root)]) == 2
+    assert "not available" in capsys.readouterr().err
