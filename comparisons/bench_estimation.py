@@ -6,8 +6,8 @@ Cost. A synthetic subsystem of d coupled POIs (a chain 1.5 m apart, r_x = 2 m) i
 by h sensors per POI, each seeing exactly one POI (r_s = 0.5 m), so the FKF runs h local
 filters with D(z_i^j) = d and the CKF inverts an innovation covariance of dimension h·d.
 The paper's O(n³) argument predicts CKF / one-LF ≈ h³ (the LFs run in parallel) and
-CKF / whole FKF ≈ h² (the h LFs and the MF run one after another on the head). Medians of
-timed steps of the real classes, one process, one run; BLAS threads as numpy found them.
+CKF / whole FKF ≈ h² (the h LFs and the MF run one after another on the head). Times are
+the fastest timed step of the real classes, one process, one run, one BLAS thread.
 
 RMSE. Fig. 5 on paper deployments (``covered``): per-step RMSE over states and Monte Carlo
 runs of the fault-free optimal filter (FKF without isolation = CKF), FKF with χ² isolation
@@ -17,20 +17,24 @@ from :func:`wsancvx.sensing.hold_input`.
 
 from __future__ import annotations
 
-import argparse
 import os
-import platform
-import statistics
-import time
-from collections.abc import Sequence
-from pathlib import Path
 
-import numpy as np
+# One BLAS thread: on a shared machine extra threads time the load, not the filters.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
-from baselines.ckf import CentralizedKF
-from wsancvx.estimation import Estimator, FederatedKF, information_update, time_update
-from wsancvx.faults import SensorFaults
-from wsancvx.scenario import (
+import argparse  # noqa: E402  (the thread pins above must precede NumPy)
+import platform  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from baselines.ckf import CentralizedKF  # noqa: E402
+from wsancvx.estimation import Estimator, FederatedKF, information_update, time_update  # noqa: E402
+from wsancvx.faults import SensorFaults  # noqa: E402
+from wsancvx.scenario import (  # noqa: E402
     Scenario,
     ScenarioConfig,
     build_scenario,
@@ -38,7 +42,7 @@ from wsancvx.scenario import (
     preset,
     system_matrices,
 )
-from wsancvx.sensing import simulate
+from wsancvx.sensing import simulate  # noqa: E402
 
 
 def chain_scenario(d: int, h: int) -> Scenario:
@@ -60,7 +64,7 @@ def _median_step(estimator: FederatedKF | CentralizedKF, z: np.ndarray, u: np.nd
         start = time.perf_counter()
         estimator.step(z[k], u[k])
         times.append(time.perf_counter() - start)
-    return statistics.median(times[2:])  # first steps warm caches
+    return min(times[2:])  # the least-disturbed step; the first ones warm caches
 
 
 def _median_local_filter(sc: Scenario, steps: int) -> float:
@@ -76,11 +80,11 @@ def _median_local_filter(sc: Scenario, steps: int) -> float:
         x_pred, P_pred = time_update(x, P, sc.A, np.zeros(d), Q)
         x, P, _ = information_update(x_pred, P_pred, C, z, sc.config.r_var)
         times.append(time.perf_counter() - start)
-    return statistics.median(times[2:])
+    return min(times[2:])
 
 
 def cost_row(d: int, h: int, steps: int) -> dict[str, float]:
-    """Median per-step times (s) of CKF, the whole FKF and one LF."""
+    """Fastest per-step times (s) of CKF, the whole FKF and one LF."""
     sc = chain_scenario(d, h)
     assert len(sc.subsystems) == 1
     run = simulate(sc, steps, seed=1, x0=np.full(d, 25.0), u=np.zeros(1))
@@ -110,6 +114,24 @@ def cost_table(ds: Sequence[int], hs: Sequence[int], steps: int) -> list[str]:
                 f"{1e3 * r['lf']:.3f} | {r['ckf'] / r['fkf']:.2f} | {r['ckf'] / r['lf']:.1f} | "
                 f"{h * h} | {h**3} |"
             )
+    return lines
+
+
+def lemma_table(seeds: Sequence[int], steps: int = 50) -> list[str]:
+    """Markdown lines: largest relative FKF–CKF differences over ``steps`` (Lemma 4.1)."""
+    lines = ["| paper seed | max_k ‖x_F − x_C‖ / ‖x_C‖ | max_k ‖P_F − P_C‖_F / ‖P_C‖_F | h_i max |",
+             "| --- | --- | --- | --- |"]
+    for seed in seeds:
+        sc = build_scenario(preset("paper", deployment="covered"), seed)
+        run = simulate(sc, steps, seed=10 + seed, x0=sc.x_star, P0=np.eye(sc.n_p))
+        fkf = FederatedKF(sc, x0=sc.x_star, P0=1.0, isolate=False)
+        ckf = CentralizedKF(sc, x0=sc.x_star, P0=1.0)
+        dx = dP = 0.0
+        for k in range(steps):
+            rf, rc = fkf.step(run.z[k], run.u[k]), ckf.step(run.z[k], run.u[k])
+            dx = max(dx, float(np.linalg.norm(rf.x_hat - rc.x_hat) / np.linalg.norm(rc.x_hat)))
+            dP = max(dP, float(np.linalg.norm(rf.P - rc.P) / np.linalg.norm(rc.P)))
+        lines.append(f"| {seed} | {dx:.1e} | {dP:.1e} | {fkf.local_filters.max()} |")
     return lines
 
 
@@ -189,8 +211,14 @@ def main(argv: list[str] | None = None) -> str:
         "",
         *cost_table(ds, hs, steps),
         "",
-        f"Median of {steps - 2} timed steps. CKF: covariance form, gain from an (h·d)-square "
-        "innovation covariance. FKF: information form (7)–(8), whose inverses are d × d.",
+        f"Fastest of {steps - 2} timed steps (the machine may be shared), one BLAS thread "
+        f"(OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}). CKF: covariance "
+        "form, gain from an (h·d)-square innovation covariance. FKF: information form "
+        "(7)–(8), whose inverses are d × d.",
+        "",
+        "## Lemma 4.1: FKF with reset against CKF, normal conditions",
+        "",
+        *lemma_table(seeds),
         "",
         "## RMSE with and without the Section VI-B faults",
         "",
