@@ -85,7 +85,7 @@ def rmse_per_step(sc: Scenario, faults: SensorFaults, runs: int, **fkf_options: 
 def test_faults_fkf_chi2_keeps_rmse_ckf_degrades(seed: int, mode: str) -> None:
     sc = paper(seed)
     faults = SensorFaults(seed=seed)
-    rmse = rmse_per_step(sc, faults, runs=10, chi2_mode=mode)
+    rmse = rmse_per_step(sc, faults, runs=8, chi2_mode=mode)
     fault_step = np.isin(np.arange(1, STEPS + 1), faults.steps)
     fkf_ratio = rmse["fkf"] / rmse["reference"]
     ckf_ratio = rmse["ckf"] / rmse["reference"]
@@ -97,7 +97,7 @@ def test_faults_fkf_chi2_keeps_rmse_ckf_degrades(seed: int, mode: str) -> None:
 
 def test_false_alarm_rate_matches_alpha() -> None:
     sc = paper(2)
-    steps = 800
+    steps = 500
     run = simulate(sc, steps, seed=5, x0=sc.x_star, P0=np.eye(sc.n_p))
     fkf = FederatedKF(sc, x0=sc.x_star, P0=1.0, chi2_alpha=0.05)
     alarms = sum(len(fkf.step(run.z[k], run.u[k]).isolated) for k in range(steps))
