@@ -186,7 +186,7 @@ def relax_infeasible_rows(
         The instance.
     policy
         ``"relax"``: raise each infeasible row's T_th to the smallest delay its actuators can
-        achieve (outputs at their admissible maximum), times 1 + 1e-9 so that an interior
+        achieve (outputs at their admissible maximum), times 1 + 1e-6 so that an interior
         remains; ``"drop"``: remove those rows.
 
     Returns
@@ -209,6 +209,6 @@ def relax_infeasible_rows(
         # A row no admissible output can meet (an actuator with no energy left) is dropped.
         keep = ~(bad & ~np.isfinite(achievable))
         fix = bad & keep
-        T_th[fix] = delay.T_d + achievable[fix] * (1.0 + 1e-9)
+        T_th[fix] = delay.T_d + achievable[fix] * (1.0 + 1e-6)
     rows = DelayRows(coef=delay.coef[keep], T_th=T_th[keep], T_d=delay.T_d, poi=delay.poi[keep])
     return problem.replace(delay=rows if rows.m else None), feasibility.infeasible_rows

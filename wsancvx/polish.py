@@ -44,8 +44,14 @@ def _active_sets(
     problem: PrimalProblem, u: FloatArray, lam_e: FloatArray, lam_t: FloatArray, tol: float
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
     width = np.maximum(1.0, problem.u_max - problem.u_min)
-    at_lo = u <= problem.u_min + tol * width
-    at_hi = u >= problem.u_max - tol * width
+    # Interior-point solvers stop short of a bound: near it (1e-3 of the range) and pushed
+    # towards it by the Lagrangian's gradient, the bound is taken as active.
+    with np.errstate(all="ignore"):  # delay terms are infinite at u_j <= 0
+        push = problem.lagrangian_gradient(u, lam_e, lam_t)
+    push = np.where(np.isfinite(push), push, problem.gradient(u))
+    near = 1e-3 * width
+    at_lo = (u <= problem.u_min + tol * width) | ((u <= problem.u_min + near) & (push > 0))
+    at_hi = (u >= problem.u_max - tol * width) | ((u >= problem.u_max - near) & (push < 0))
     g_e = problem.energy_values(u) / np.maximum(1.0, problem.E_res)
     lam_scale = max(1e-300, float(np.max(np.abs(np.concatenate([lam_e, lam_t, [0.0]])))))
     energy = np.flatnonzero((lam_e > tol * lam_scale) | (g_e > -tol))
@@ -66,15 +72,50 @@ def polish(
     lam_delay: FloatArray,
     tol: float = 1e-6,
     max_steps: int = 20,
+    max_rounds: int = 4,
 ) -> Polished | None:
     """Refine (u, λ) by Newton's method on the KKT system of the detected active set.
 
-    Returns ``None`` when Newton fails or the result violates a sign or an inactive row.
+    A row whose multiplier comes out negative leaves the active set and the Newton solve
+    is repeated from the solver's point (at most ``max_rounds`` times). Returns ``None``
+    when Newton fails or the result violates a sign or an inactive row.
     """
-    u = np.asarray(u, dtype=np.float64).copy()
+    u_in = np.asarray(u, dtype=np.float64)
     lam_e_in = np.maximum(np.asarray(lam_energy, dtype=np.float64), 0.0)
     lam_t_in = np.maximum(np.asarray(lam_delay, dtype=np.float64), 0.0)
-    act_e, act_t, at_lo, at_hi = _active_sets(problem, u, lam_e_in, lam_t_in, tol)
+    act_e, act_t, at_lo, at_hi = _active_sets(problem, u_in, lam_e_in, lam_t_in, tol)
+    for _ in range(max_rounds):
+        solved = _newton(problem, u_in, act_e, act_t, at_lo, at_hi, lam_e_in, lam_t_in,
+                         max_steps)
+        if solved is None:
+            return None
+        point, free = solved
+        negative_e = point.lam_energy[act_e] < 0
+        negative_t = point.lam_delay[act_t] < 0
+        below = point.u < problem.u_min
+        above = point.u > problem.u_max
+        if not (negative_e.any() or negative_t.any() or below.any() or above.any()):
+            return point if _admissible(problem, point.u, point.lam_energy,
+                                        point.lam_delay, free) else None
+        # Rows with negative multipliers leave; outputs pushed past a bound join it.
+        act_e, act_t = act_e[~negative_e], act_t[~negative_t]
+        at_lo, at_hi = at_lo | below, at_hi | above
+    return None
+
+
+def _newton(
+    problem: PrimalProblem,
+    u_in: FloatArray,
+    act_e: NDArray[np.int64],
+    act_t: NDArray[np.int64],
+    at_lo: NDArray[np.bool_],
+    at_hi: NDArray[np.bool_],
+    lam_e_in: FloatArray,
+    lam_t_in: FloatArray,
+    max_steps: int,
+) -> tuple[Polished, NDArray[np.int64]] | None:
+    """Newton's method on the KKT system of one active set."""
+    u = u_in.copy()
     u[at_lo] = problem.u_min[at_lo]
     u[at_hi] = problem.u_max[at_hi]
     free = np.flatnonzero(~(at_lo | at_hi))
@@ -84,16 +125,16 @@ def polish(
     lam_t = lam_t_in[act_t].copy()
     residual = previous = np.inf
     scale = max(1.0, problem.objective(u))
-    converged = False
-    step = 0
-    while step < max_steps:
-        step += 1
+    for step in range(1, max_steps + 1):
         F, K = _kkt(problem, u, free, act_e, act_t, lam_e, lam_t)
         residual = float(np.max(np.abs(F), initial=0.0))
         # Converged, or stalled at rounding level once already accurate.
         if residual <= 1e-14 * scale or (residual >= previous and residual <= 1e-10 * scale):
-            converged = True
-            break
+            full_e = np.zeros(problem.n_a)
+            full_e[act_e] = lam_e
+            full_t = np.zeros(problem.m_delay)
+            full_t[act_t] = lam_t
+            return Polished(u, full_e, full_t, step, residual), free
         previous = residual
         delta = _newton_step(K, F)
         if delta is None:
@@ -101,15 +142,7 @@ def polish(
         u[free] += delta[: len(free)]
         lam_e += delta[len(free): len(free) + len(act_e)]
         lam_t += delta[len(free) + len(act_e):]
-    if not converged:
-        return None
-    full_e = np.zeros(problem.n_a)
-    full_e[act_e] = lam_e
-    full_t = np.zeros(problem.m_delay)
-    full_t[act_t] = lam_t
-    if not _admissible(problem, u, full_e, full_t, free):
-        return None
-    return Polished(u, full_e, full_t, step, residual)
+    return None
 
 
 def _delay_actuators(problem: PrimalProblem, rows: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -132,6 +165,19 @@ def _kkt(
     lam_t: FloatArray,
 ) -> tuple[FloatArray, FloatArray | sparse.spmatrix]:
     """Residual and Jacobian of the reduced KKT system (dense when small)."""
+    with np.errstate(over="ignore"):  # tiny outputs only occur on rows about to be rejected
+        return _kkt_system(problem, u, free, act_e, act_t, lam_e, lam_t)
+
+
+def _kkt_system(
+    problem: PrimalProblem,
+    u: FloatArray,
+    free: NDArray[np.int64],
+    act_e: NDArray[np.int64],
+    act_t: NDArray[np.int64],
+    lam_e: FloatArray,
+    lam_t: FloatArray,
+) -> tuple[FloatArray, FloatArray | sparse.spmatrix]:
     dense = problem.n_a <= DENSE_LIMIT
     ew = problem.energy_weight
     safe_u = np.where(u > 0, u, 1.0)  # columns with u <= 0 carry no delay term here

@@ -234,13 +234,32 @@ def certify(
     u: FloatArray,
     lam_energy: FloatArray | None = None,
     lam_delay: FloatArray | None = None,
+    refit_above: float = 1e-9,
 ) -> Certificate:
-    """Compute the certificate of a point u (and multipliers, fitted when not given)."""
+    """Compute the certificate of a point u (and multipliers, fitted when not given).
+
+    When the given multipliers leave a gap bound above ``refit_above``, multipliers fitted by
+    NNLS are tried as well and the tighter of the two (valid) lower bounds is kept.
+    """
     u = np.asarray(u, dtype=np.float64)
     estimated = lam_energy is None or (problem.m_delay > 0 and lam_delay is None)
     if estimated:
         lam_energy, lam_delay = estimate_multipliers(problem, u)
     assert lam_energy is not None
+    given = _certificate(problem, u, lam_energy, lam_delay, estimated)
+    if estimated or given.gap_bound <= refit_above or not math.isfinite(given.gap_bound):
+        return given
+    fitted = _certificate(problem, u, *estimate_multipliers(problem, u), True)
+    return fitted if fitted.lower_bound > given.lower_bound else given
+
+
+def _certificate(
+    problem: PrimalProblem,
+    u: FloatArray,
+    lam_energy: FloatArray,
+    lam_delay: FloatArray | None,
+    estimated: bool,
+) -> Certificate:
     lam_e = np.maximum(np.asarray(lam_energy, dtype=np.float64), 0.0)
     lam_t = (
         np.maximum(np.asarray(lam_delay, dtype=np.float64), 0.0)

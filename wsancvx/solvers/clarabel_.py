@@ -163,8 +163,13 @@ class _Model:
         u = np.asarray(self.u.value)
         radius = problem.energy_radius
         ew = problem.energy_weight
-        upper = np.where(radius <= problem.u_max, np.asarray(self.upper.dual_value), 0.0)
-        lower = np.where(-radius >= problem.u_min, np.asarray(self.lower.dual_value), 0.0)
+        # Only where the energy radius is the binding side *and* the output sits on it: an
+        # interior-point dual of 1e-10 at u = 0 would otherwise read as a huge λ_E.
+        near = 1e-6 * np.maximum(1.0, radius)
+        upper = np.where((radius <= problem.u_max) & (u >= radius - near),
+                         np.asarray(self.upper.dual_value), 0.0)
+        lower = np.where((-radius >= problem.u_min) & (u <= -radius + near),
+                         np.asarray(self.lower.dual_value), 0.0)
         slope = 2.0 * ew * np.maximum(np.abs(u), 1e-12)
         # ∂(Δ k_p u²)/∂u = 2 Δ k_p u, so μ = λ_E · 2 Δ k_p |u| at the active side.
         return (upper + lower) / (scale * slope)
