@@ -30,6 +30,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m comparisons.bench_centralized
+	$(BIN)/python -m comparisons.bench_methods
+	$(BIN)/python -m comparisons.bench_estimation --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info

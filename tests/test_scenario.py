@@ -55,6 +55,13 @@ def test_uniform_mode_leaves_pois_uncovered_as_planning_measured():
     assert 15 <= np.mean(missing) <= 25  # DESIGN.md: about 20 of 30
 
 
+def test_close_pois_make_table_one_a_unstable_and_it_is_reported():
+    scenario = build_scenario(seed=3)  # POIs 9 and 26 are 0.35 m apart
+    report = scenario.coverage()
+    assert report.spectral_radius > 1.5 and not report.open_loop_stable
+    assert build_scenario(seed=0).coverage().open_loop_stable
+
+
 def test_scaled_preset_keeps_density():
     small, large = preset("scaled-30"), preset("scaled-300")
     assert large.n_a == 300 and large.n_s == 1000

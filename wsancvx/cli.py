@@ -170,6 +170,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ("POIs without sensor", str(len(coverage.pois_without_sensor))),
         ("POIs without actuator", str(len(coverage.pois_without_actuator))),
         ("controllable / observable (PBH)", f"{coverage.controllable} / {coverage.observable}"),
+        ("spectral radius of A", f"{coverage.spectral_radius:.3f}"
+         + ("" if coverage.open_loop_stable else " (open-loop unstable)")),
         ("independent subsystems κ", f"{len(sizes)} (largest {max(sizes)} states)"),
         ("delay rows", str(problem.m_delay)),
         ("J1 (control error)", _fmt(J1, ".8g")),

@@ -218,11 +218,18 @@ class CoverageReport:
     pois_without_actuator: IntArray
     controllability_rank_deficiency: int
     observability_rank_deficiency: int
+    spectral_radius: float = 0.0
 
     @property
     def controllable(self) -> bool:
         """Whether the PBH test finds (A, B) controllable."""
         return self.controllability_rank_deficiency == 0
+
+    @property
+    def open_loop_stable(self) -> bool:
+        """Whether A is Schur stable (Table I's A is not when two POIs are very close:
+        a_ij = 1 - d_ij / r_x next to a_ii = 0.9 gives an eigenvalue near 1.9)."""
+        return self.spectral_radius < 1.0
 
     @property
     def observable(self) -> bool:
@@ -238,6 +245,8 @@ class CoverageReport:
             "observable": self.observable,
             "controllability_rank_deficiency": self.controllability_rank_deficiency,
             "observability_rank_deficiency": self.observability_rank_deficiency,
+            "spectral_radius": self.spectral_radius,
+            "open_loop_stable": self.open_loop_stable,
         }
 
 
@@ -297,6 +306,7 @@ class Scenario:
             pois_without_actuator=np.flatnonzero(~np.any(self.B != 0, axis=1)),
             controllability_rank_deficiency=_pbh_deficiency(self.A, self.B),
             observability_rank_deficiency=_pbh_deficiency(self.A.T, self.measurement_matrix().T),
+            spectral_radius=float(np.max(np.abs(np.linalg.eigvals(self.A)))),
         )
 
     def measurement_pairs(self) -> tuple[IntArray, IntArray]:
