@@ -501,17 +501,21 @@ def _figure(frame: Any, out_dir: Path) -> None:
 
     from comparisons.report import save_figure
 
-    feasible = frame[frame["feasible"] & frame["rel_gap"].notna()]
+    # Infeasible runs are left out: the shared pre-check answers them in microseconds.
+    feasible = frame[frame["feasible"]]
+    with_gap = feasible[feasible["rel_gap"].notna()]
     methods = list(dict.fromkeys(frame["method"]))
+    colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(2, len(methods))))
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     for i, method in enumerate(methods):
-        part = feasible[feasible["method"] == method]
+        part = with_gap[with_gap["method"] == method]
         gaps = np.maximum(part["rel_gap"].abs().to_numpy(dtype=float), 1e-17)
         jitter = np.random.default_rng(i).uniform(-0.25, 0.25, len(gaps))
-        left.scatter(i + jitter, gaps, s=10, alpha=0.6)
-        timed = frame[frame["method"] == method]
+        left.scatter(i + jitter, gaps, s=10, alpha=0.6, color=colours[i])
+        timed = feasible[feasible["method"] == method]
         right.scatter(timed["n_a"] * (1 + 0.04 * (i - len(methods) / 2)),
-                      timed["total_time_s"].clip(lower=1e-6), s=12, alpha=0.6, label=method)
+                      timed["total_time_s"].clip(lower=1e-6), s=12, alpha=0.6,
+                      color=colours[i], marker="os^vD<>ph*X"[i % 11], label=method)
     left.set_xticks(range(len(methods)), methods, rotation=45, ha="right")
     left.set_yscale("log")
     left.set_ylabel("|J − J_ref| / max(1, |J_ref|)  (zero drawn at 1e-17)")
@@ -520,7 +524,7 @@ def _figure(frame: Any, out_dir: Path) -> None:
     right.set_yscale("log")
     right.set_xlabel("n_a")
     right.set_ylabel("set-up + solve time (s)")
-    right.set_title("(b) time per instance")
+    right.set_title("(b) time per feasible instance")
     right.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     save_figure(fig, out_dir, "gap")
@@ -567,8 +571,11 @@ def _section(frame: Any, summary: Any, infeasible: Any, quick: bool, out_dir: Pa
         lines += ["", "### Infeasible instances", "", table(infeasible)]
     failures = frame[(frame["success"] == False) | (frame["correct"] == False)]  # noqa: E712
     if len(failures):
-        shown = failures.sort_values(["method", "instance"]).head(15)
-        lines += ["", f"Failed or mis-reported runs ({len(failures)}; first 15):", "",
+        counts = failures["method"].value_counts()
+        shown = failures.sort_values(["method", "instance"]).groupby("method").head(3)
+        lines += ["", f"Failed or mis-reported runs: {len(failures)} ("
+                  + ", ".join(f"{m} {c}" for m, c in counts.items())
+                  + "); up to three per method:", "",
                   table(shown[["method", "instance", "status", "verdict", "rel_gap",
                                "max_violation", "message"]])]
     lines += ["", f"Tables: [{base}/summary.md]({base}/summary.md), "

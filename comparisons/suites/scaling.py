@@ -210,6 +210,8 @@ def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
                           marker="o", ms=3, label=f"N = {n}" if index == 0 else None)
         for bound in (PAPER_DELTA_J_PERCENT, -PAPER_DELTA_J_PERCENT):
             left.axhline(bound, color="grey", ls="--", lw=0.8)
+        worst = float(shown["delta_J_percent"].abs().max()) if len(shown) else math.nan
+        left.text(0.02, 0.04, f"max |ΔJ| = {worst:.2g} %", transform=left.transAxes)
         left.set_title(f"(a) ΔJ(k) of {label} against {BASELINE} (dashed: ±8 %)")
         left.legend(fontsize=7)
     else:
@@ -260,6 +262,12 @@ def _section(frame: Any, times: Any, summary: Any, quick: bool, out_dir: Path,
     if len(summary):
         lines += ["", f"### Fig. 8(a): ΔJ against {BASELINE}", "",
                   f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary)]
+        below = sorted(set(summary[summary["mean ΔJ %"] < -1.0]["method"]))
+        if below:
+            lines += ["", f"A ΔJ well below 0 ({', '.join(below)}) means a lower J than "
+                      f"{BASELINE}'s optimum, which only outputs violating PP(k) can reach: "
+                      "the loop projects u onto the bounds and energy rows but not onto the "
+                      "delay rows. The gap suite's violation column shows by how much."]
     else:
         lines += ["", f"ΔJ not computed: {BASELINE} is not installed."]
     lines += ["", f"Tables: [{base}/time.md]({base}/time.md), [{base}/delta_j.md]"
