@@ -92,12 +92,12 @@ def _specs(preset: str, seeds: range | list[int], steps: list[int], variants: tu
 def instance_specs(quick: bool) -> list[InstanceSpec]:
     """The seeded instance set: Table I first and later steps, larger n, infeasible ones.
 
-    Quick mode keeps n_a <= 300 and about twenty instances (about 15 s of work); full mode
+    Quick mode keeps n_a <= 300 and about thirty instances (about 10 s of work); full mode
     goes to n_a = 1000.
     """
     if quick:
         return [
-            *_specs("paper", [0, 1, 2], [1, 2], VARIANTS),
+            *_specs("paper", [0, 1, 2], [1, 2, 4], VARIANTS),
             *_specs("random-events", [0], [1], ("original",), threshold_rule="responsible"),
             *_specs("scaled-300", [0], [1], ("original", "no-delay")),
         ]
