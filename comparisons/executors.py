@@ -1,7 +1,8 @@
 """Executors for cells: serial, local processes, and Dask distributed.
 
 ``run_cells`` computes only the cells missing from the store, saves each one as soon as it
-finishes (in the submitting process, so remote workers need no shared disk) and returns the
+finishes (in the submitting process, so remote workers need no shared disk, stamped with the
+environment of the worker that computed it) and returns the
 rows of every requested cell in the order given. With ``executor="dask"`` it connects to
 ``scheduler`` (an existing cluster's address) or, without one, starts a LocalCluster.
 """
@@ -14,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from typing import Any
 
-from comparisons.store import Cell, ResultStore, Row, run_cell
+from comparisons.store import Cell, ResultStore, Row, run_cell, run_cell_stamped
 from wsancvx.errors import WsancvxError
 
 EXECUTORS = ("serial", "processes", "dask")
@@ -78,9 +79,11 @@ def _run_processes(cells: list[Cell], store: ResultStore, workers: int | None,
     if not cells:
         return
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-        futures = {pool.submit(run_cell, cell.func, cell.args): cell for cell in cells}
+        futures = {pool.submit(run_cell_stamped, cell.func, cell.args): cell
+                   for cell in cells}
         for future in as_completed(futures):
-            store.save(futures[future], future.result())
+            rows, env = future.result()
+            store.save(futures[future], rows, env)
             bar.update()
 
 
@@ -105,8 +108,10 @@ def _run_dask(cells: list[Cell], store: ResultStore, scheduler: str | None,
     from dask.distributed import as_completed as dask_completed
 
     with dask_client(scheduler, workers) as client:
-        futures = {client.submit(run_cell, cell.func, cell.args, pure=False, key=cell.id): cell
+        futures = {client.submit(run_cell_stamped, cell.func, cell.args, pure=False,
+                                 key=cell.id): cell
                    for cell in cells}
         for future in dask_completed(futures):
-            store.save(futures[future], future.result())
+            rows, env = future.result()
+            store.save(futures[future], rows, env)
             bar.update()

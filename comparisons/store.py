@@ -66,6 +66,12 @@ def run_cell(func: str, args: dict[str, Any]) -> list[Row]:
     return [dict(row) for row in rows]
 
 
+def run_cell_stamped(func: str, args: dict[str, Any]) -> tuple[list[Row], dict[str, str]]:
+    """:func:`run_cell` plus the environment of the process that ran it (for remote workers,
+    whose CPU, BLAS and versions may differ from the submitting machine's)."""
+    return run_cell(func, args), environment()
+
+
 @cache
 def environment() -> dict[str, str]:
     """Versions, CPU, BLAS and git commit of this process (cached)."""
@@ -141,9 +147,14 @@ class ResultStore:
         rows: list[Row] = payload["rows"]
         return rows
 
-    def save(self, cell: Cell, rows: Iterable[Row]) -> list[Row]:
-        """Cache a cell's rows (with the environment and cell identity) atomically."""
-        env = environment()
+    def save(self, cell: Cell, rows: Iterable[Row], env: dict[str, str] | None = None
+             ) -> list[Row]:
+        """Cache a cell's rows (with the environment and cell identity) atomically.
+
+        ``env`` is the environment the cell ran in (a remote worker's, from
+        :func:`run_cell_stamped`); this process's by default.
+        """
+        env = env if env is not None else environment()
         stamped = [{**row, "cell_id": cell.id, "suite": cell.suite, **env} for row in rows]
         payload = {"cell": {"suite": cell.suite, "func": cell.func, "args": cell.args},
                    "rows": stamped}

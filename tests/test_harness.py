@@ -231,6 +231,8 @@ def test_dask_local_cluster_gives_the_serial_table(gap_run: Any, tmp_path: Path)
     distributed = run_cells(cells, ResultStore(tmp_path), executor="dask", workers=2,
                             progress=False)
     _assert_same_table(distributed, serial)
+    # Rows are stamped with the environment of the worker that computed them.
+    assert all(row["git_commit"] and row["blas"] for row in distributed)
 
 
 def _assert_same_table(left: list, right: list) -> None:
