@@ -37,6 +37,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+#: Packages the harness needs, and the extra that installs them.
+REQUIREMENTS = (("pandas", "sim"), ("pyarrow", "sim"), ("tqdm", "sim"), ("matplotlib", "plot"))
+
+
+def _check_requirements(executor: str, scheduler: str | None) -> None:
+    """One clear line, rather than an import error mid-run, when a package is missing."""
+    import importlib.util
+
+    from wsancvx.errors import WsancvxError
+
+    needed = list(REQUIREMENTS)
+    if executor == "dask" or scheduler:
+        needed.append(("distributed", "dask"))
+    missing = [(name, extra) for name, extra in needed if importlib.util.find_spec(name) is None]
+    if missing:
+        extras = ",".join(sorted({extra for _, extra in missing}))
+        raise WsancvxError(f"wsancvx compare needs {', '.join(n for n, _ in missing)}: "
+                           f"pip install 'wsancvx[{extras}]'")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the requested suites and write the report."""
     from comparisons.executors import run_cells
@@ -47,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise WsancvxError("--workers must be >= 1")
+    _check_requirements(args.executor, args.scheduler)
     names = list(SUITES) if args.suite == "all" else [args.suite]
     root = Path(args.results)
     store = ResultStore(root)
