@@ -390,5 +390,9 @@ def _multipliers(
     lam_e[free] = r / (barrier.scale * energy_slack[free])
     lam_t = np.zeros(problem.m_delay)
     if problem.delay is not None and problem.delay.m:
-        lam_t = r / (barrier.scale * (-problem.delay_values(u)))
+        slack = -problem.delay_values(u)
+        # A row the final Newton steps made exactly tight has no barrier estimate; the
+        # certificate then fits its multiplier (NNLS) instead of dividing by zero.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam_t = np.where(slack > 0, r / (barrier.scale * slack), 0.0)
     return lam_e, lam_t

@@ -221,7 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     methods.set_defaults(run=_cmd_methods)
 
     for name, (configure, run) in EXTRA_COMMANDS.items():
-        sub = commands.add_parser(name)
+        summary = (run.__doc__ or "").strip().splitlines()
+        sub = commands.add_parser(name, help=summary[0] if summary else None)
         configure(sub)
         sub.set_defaults(run=run)
     return parser

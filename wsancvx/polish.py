@@ -94,12 +94,20 @@ def polish(
         negative_t = point.lam_delay[act_t] < 0
         below = point.u < problem.u_min
         above = point.u > problem.u_max
-        if not (negative_e.any() or negative_t.any() or below.any() or above.any()):
+        grad = problem.lagrangian_gradient(point.u, point.lam_energy, point.lam_delay)
+        scale = 1e-9 * max(1.0, float(np.max(np.abs(problem.gradient(point.u)))))
+        release_lo = at_lo & (grad < -scale)  # the gradient pulls it off its bound
+        release_hi = at_hi & (grad > scale)
+        changes = (negative_e.any() or negative_t.any() or below.any() or above.any()
+                   or release_lo.any() or release_hi.any())
+        if not changes:
             return point if _admissible(problem, point.u, point.lam_energy,
                                         point.lam_delay, free) else None
-        # Rows with negative multipliers leave; outputs pushed past a bound join it.
+        # Rows with negative multipliers leave, outputs pushed past a bound join it, and
+        # bounds whose multiplier would be negative are released.
         act_e, act_t = act_e[~negative_e], act_t[~negative_t]
-        at_lo, at_hi = at_lo | below, at_hi | above
+        at_lo = (at_lo & ~release_lo) | below
+        at_hi = (at_hi & ~release_hi) | above
     return None
 
 

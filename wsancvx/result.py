@@ -234,7 +234,7 @@ def certify(
     u: FloatArray,
     lam_energy: FloatArray | None = None,
     lam_delay: FloatArray | None = None,
-    refit_above: float = 1e-9,
+    refit_above: float = 1e-7,
 ) -> Certificate:
     """Compute the certificate of a point u (and multipliers, fitted when not given).
 

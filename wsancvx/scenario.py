@@ -26,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import cdist
 
@@ -399,7 +400,8 @@ def decompose(A: FloatArray, B: FloatArray) -> tuple[Subsystem, ...]:
     off-diagonal entries of A or of actuators that act on both.
     """
     n_p = A.shape[0]
-    coupling = (A != 0) | ((B != 0).astype(np.int64) @ (B != 0).T.astype(np.int64) > 0)
+    reach = sparse.csr_matrix(B != 0, dtype=np.float64)
+    coupling = sparse.csr_matrix(A != 0) + reach @ reach.T  # sparse: n_p may be thousands
     count, labels = connected_components(coupling, directed=False)
     subsystems = []
     for index in range(count):
