@@ -10,7 +10,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: demo test lint typecheck bench clean
+.PHONY: demo test lint typecheck bench compare clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -18,8 +18,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[all]'
 	touch $(STAMP)
 
+# The main job: every comparison suite in quick mode -> results/REPORT.md (about 1 minute).
 demo: $(STAMP)
-	$(BIN)/wsancvx demo
+	$(BIN)/wsancvx compare --quick
+
+compare: $(STAMP)
+	$(BIN)/wsancvx compare
 
 test: $(STAMP)
 	$(BIN)/python -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
