@@ -7,15 +7,17 @@ derived from a formula. A lost message counts as sent, not as received.
 Phases
 ------
 ``setup``
-    Once per topology: each actuator sends the non-zeros of its column of B to the head of
-    its subsystem (the head forms the Gram matrix of the subsystem for the dual step).
+    Once per topology: each actuator sends the non-zeros of its column of B to the other
+    actuators of its subsystem (for its row of the Gram matrix, and for the head's dual
+    step).
 ``inner``
     One round per inner iteration: each actuator sends its tentative output u_j to every
     other actuator of its subsystem.
 ``outer``
     One round per outer iteration: each member sends its bundle (row terms, curvature,
     bound status, certificate shares) to the head; the head answers with the multipliers of
-    the rows the member appears in, or a stop notice.
+    the rows the member appears in, or a stop notice. On lossy links these are resent until
+    they arrive; every attempt is counted as sent.
 """
 
 from __future__ import annotations

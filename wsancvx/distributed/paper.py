@@ -7,6 +7,11 @@ delay row of the subsystem (raw form Σ coef/u² + T_d - T_th), computed by the 
 the outputs they already hold (no messages); it stops when ||λ_i(m+1) - λ_i(m)||² <= ε.
 One δ for both layers. The start is the previous step's outputs and multipliers when given,
 else the middle of [u_min, u_max] and λ = 0 (u = 0 would make a delay term infinite).
+
+Order: by default the inner layer runs first, as Section V's text describes (17) acting on
+the inner result u(m). The pseudo-code of Algorithm 2 instead tests ||λ(1) - λ(0)||² before
+any inner iteration; ``inner_first=False`` reproduces that literally, and then a start at
+which every row is slack (λ(1) = λ(0) = 0) stops at once with u = u(0).
 """
 
 from __future__ import annotations
@@ -34,7 +39,8 @@ class PaperSettings:
     delta: float = 1e-3
     eps: float = 0.01
     max_outer: int = 5000
-    max_inner: int = 5000
+    max_inner: int = 20000  # inner iterations per control step, all outer iterations together
+    inner_first: bool = True
 
 
 class PaperEngine:
@@ -79,7 +85,9 @@ class PaperEngine:
 
     def run(self) -> str:
         """Iterate every class; returns ``"passed"``, ``"cap"`` or ``"diverged"``."""
-        outcomes = [self._run_class(k) for k in range(len(self.steps))]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            # an unstable δ overflows; that is detected and reported as "diverged"
+            outcomes = [self._run_class(k) for k in range(len(self.steps))]
         for worst in ("diverged", "cap"):
             if worst in outcomes:
                 return worst
@@ -106,6 +114,10 @@ class PaperEngine:
         u = step.u
         active = np.ones(step.cls.S, dtype=bool)
         outcome = "passed"
+        if s.inner_first:
+            # Section V's order: u(m) minimises L(., λ(m)), then (17) uses u(m).
+            u, hit = self._inner(step, u, lamE, active)
+            outcome = "cap" if hit else outcome
         while np.any(active):
             gE = np.where(step.cls.real, w * u * u - E, 0.0)
             gT = self._delay_values(step, u, budget)
@@ -115,12 +127,13 @@ class PaperEngine:
                 change = np.sum((newE - lamE) ** 2, axis=1) + np.sum((newT - step.lam) ** 2, 1)
             lamE, step.lam = newE, newT
             step.outer += active
-            broken = active & ~np.isfinite(change)
+            broken = active & ~(np.isfinite(change) & np.all(np.isfinite(u), axis=1))
             if np.any(broken):
                 outcome = "diverged"
                 active &= ~broken
             active &= ~(change <= s.eps)
             capped = active & (step.outer >= s.max_outer)
+            capped |= active & (step.inner >= s.max_inner)
             if np.any(capped):
                 outcome = "diverged" if outcome == "diverged" else "cap"
                 active &= ~capped
@@ -144,10 +157,10 @@ class PaperEngine:
             count_broadcast(step, "inner", running, 1, None)
             count += running
             u = new
-            running &= moved > s.eps
-            running &= count < s.max_inner
+            running &= moved > s.eps  # NaN (a diverged subsystem) also stops here
+            running &= step.inner + count < s.max_inner
         step.inner += count
-        return u, bool(np.any(active & (count >= s.max_inner)))
+        return u, bool(np.any(active & (step.inner >= s.max_inner)))
 
     def gather(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """u, energy multipliers and delay multipliers in the original scaling."""

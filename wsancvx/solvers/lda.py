@@ -204,23 +204,28 @@ class PaperLDAMethod(Method):
     eps
         The tolerance ε of both stopping tests (Table I: 0.01).
     max_outer, max_inner
-        Iteration caps (reaching either limit gives ``iteration_limit``).
+        Caps on outer iterations and on inner iterations (all outer iterations together) per
+        control step; reaching either gives ``iteration_limit``.
     warm
         Start from the previous step's outputs and multipliers (by POI) when given.
+    inner_first
+        Run the inner layer before the first multiplier test (Section V's text); ``False``
+        follows the pseudo-code literally (see :mod:`wsancvx.distributed.paper`).
     """
 
     name = "lda-paper"
     handles_delay = True
 
     def __init__(self, delta: float = 1e-3, eps: float = 0.01, max_outer: int = 5000,
-                 max_inner: int = 5000, warm: bool = True) -> None:
+                 max_inner: int = 20000, warm: bool = True, inner_first: bool = True) -> None:
         super().__init__(delta=delta, eps=eps, max_outer=max_outer, max_inner=max_inner,
-                         warm=warm)
+                         warm=warm, inner_first=inner_first)
         if not delta > 0:
             raise ConfigError("delta", "must be > 0")
         if not eps >= 0:
             raise ConfigError("eps", "must be >= 0")
-        self.settings = PaperSettings(float(delta), float(eps), int(max_outer), int(max_inner))
+        self.settings = PaperSettings(float(delta), float(eps), int(max_outer), int(max_inner),
+                                      bool(inner_first))
         self.warm = bool(warm)
         self._layouts = LayoutCache()
 
