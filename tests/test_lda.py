@@ -1,0 +1,180 @@
+"""LDA against the certified centralized optimum, its ledger, lossy links and warm starts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from wsancvx.builder import first_step_problem, relax_infeasible_rows
+from wsancvx.cli import main
+from wsancvx.problem import DelayRows
+from wsancvx.reference import reference_problems
+from wsancvx.result import Status
+from wsancvx.scenario import build_scenario, preset
+from wsancvx.sequence import problem_sequence
+from wsancvx.solvers import make_method
+
+GAP_TOL = 1e-6
+VIOLATION_TOL = 1e-6
+
+
+def _relative_gap(result, reference) -> float:
+    return (result.objective - reference.objective) / max(1.0, abs(reference.objective))
+
+
+def _assert_matches(result, reference) -> None:
+    assert result.status is Status.OPTIMAL, result.message
+    assert reference.status is Status.OPTIMAL
+    assert abs(_relative_gap(result, reference)) <= GAP_TOL
+    assert result.max_violation <= VIOLATION_TOL
+    assert result.certificate.gap_bound <= GAP_TOL
+
+
+@pytest.fixture(scope="module")
+def clarabel():
+    return make_method("clarabel")
+
+
+@pytest.fixture(scope="module")
+def paper_sequence():
+    """PP(1..8) of the paper scenario (seed 0) along the noise-free loop."""
+    scenario = build_scenario(preset("paper"), 0)
+    return [relax_infeasible_rows(p)[0] for p in problem_sequence(scenario, 8)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_first_step_matches_clarabel(clarabel, seed):
+    problem = first_step_problem(build_scenario(preset("paper"), seed))
+    assert problem.feasibility().feasible
+    _assert_matches(make_method("lda").solve(problem), clarabel.solve(problem))
+
+
+def test_later_steps_match_clarabel_warm_started(clarabel, paper_sequence):
+    lda = make_method("lda")
+    previous = None
+    for problem in paper_sequence:
+        result = lda.solve(problem, warm_start=previous)
+        _assert_matches(result, clarabel.solve(problem))
+        previous = result
+
+
+def test_scaled_300_matches_clarabel(clarabel):
+    problem = first_step_problem(build_scenario(preset("scaled-300"), 1))
+    problem, _ = relax_infeasible_rows(problem)
+    result = make_method("lda").solve(problem)
+    _assert_matches(result, clarabel.solve(problem))
+    assert result.extras["subsystems"] > 100  # a batched network, not one block
+
+
+def test_infeasible_instance_is_reported_without_iterating():
+    problem = first_step_problem(build_scenario(preset("paper"), 0))
+    assert problem.delay is not None
+    tight = DelayRows(coef=problem.delay.coef, T_th=problem.delay.T_d + 1e-6 * problem.delay.budget,
+                      T_d=problem.delay.T_d, poi=problem.delay.poi)
+    problem = problem.replace(delay=tight)
+    for name in ("lda", "lda-paper"):
+        result = make_method(name).solve(problem)
+        assert result.status is Status.INFEASIBLE
+        assert result.u is None and result.iterations is None and result.messages is None
+        assert result.infeasible_rows == problem.feasibility().infeasible_rows
+
+
+def _topology(result):
+    """Subsystem of each actuator and |𝒜_i|, from the ledger's own subsystem list."""
+    ledger = result.extras["ledger"]
+    return ledger, np.array(ledger["subsystems"]["size"])
+
+
+def test_ledger_counts_match_the_topology():
+    problem = first_step_problem(build_scenario(preset("paper"), 2))
+    method = make_method("lda")
+    result = method.solve(problem)
+    layout = next(iter(method._layouts._layouts.values()))
+    ledger, sizes = _topology(result)
+    label = layout.label
+    size_j = sizes[label]
+    outer_j = np.array(ledger["subsystems"]["outer"])[label]
+    inner_j = np.array(ledger["subsystems"]["inner"])[label]
+    by_phase = ledger["per_actuator_by_phase"]
+    # inner: each round every actuator sends u_j to its |𝒜_i| - 1 peers (one float each)
+    np.testing.assert_array_equal(by_phase["inner"]["sent_messages"], inner_j * (size_j - 1))
+    np.testing.assert_array_equal(by_phase["inner"]["received_floats"], inner_j * (size_j - 1))
+    # outer: a non-head member sends one bundle and gets one answer per outer iteration;
+    # the head (first actuator of its subsystem) answers each of the |𝒜_i| - 1 members
+    head = np.zeros(problem.n_a, dtype=bool)
+    head[[int(np.flatnonzero(label == s)[0]) for s in range(len(sizes))]] = True
+    expected_sent = np.where(head, outer_j * (size_j - 1), np.where(size_j > 1, outer_j, 0))
+    np.testing.assert_array_equal(by_phase["outer"]["sent_messages"], expected_sent)
+    np.testing.assert_array_equal(by_phase["outer"]["received_messages"], expected_sent)
+    # set-up (first solve on this topology): each column's non-zeros to every peer
+    nnz = (problem.B != 0).sum(axis=0)
+    np.testing.assert_array_equal(by_phase["setup"]["sent_floats"], nnz * (size_j - 1))
+    assert result.messages == ledger["messages"] == sum(
+        sum(v["sent_messages"]) for v in by_phase.values())
+    assert result.iterations == {"outer": int(outer_j.max()), "inner": int(inner_j.max())}
+    # a second solve on the same topology has no set-up exchange
+    again = method.solve(problem)
+    assert again.extras["ledger"]["by_phase"]["setup"]["sent_messages"] == 0
+
+
+def test_paper_algorithm_terminates_and_records_counts():
+    problem = first_step_problem(build_scenario(preset("paper"), 0))
+    result = make_method("lda-paper").solve(problem)
+    assert result.status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE, Status.ITERATION_LIMIT)
+    assert result.u is not None
+    ledger, sizes = _topology(result)
+    inner = np.array(ledger["subsystems"]["inner"])
+    assert result.iterations["inner"] == inner.max() > 0
+    assert ledger["by_phase"]["inner"]["sent_messages"] == int(np.sum(inner * sizes * (sizes - 1)))
+    assert ledger["by_phase"]["outer"]["sent_messages"] == 0  # (17) is local
+    capped = make_method("lda-paper", eps=1e-12, max_outer=50).solve(problem)
+    assert capped.status is Status.ITERATION_LIMIT
+    assert capped.iterations["outer"] == 50
+
+
+def test_paper_algorithm_as_printed_stops_at_once_when_rows_are_slack():
+    ref = next(r for r in reference_problems() if r.name == "interior")
+    result = make_method("lda-paper", inner_first=False).solve(ref.problem)
+    assert result.iterations == {"outer": 1, "inner": 0}
+    np.testing.assert_allclose(result.u, 0.5 * (ref.problem.u_min + ref.problem.u_max))
+
+
+def test_lossy_links_converge_and_are_reproducible(clarabel):
+    problem = first_step_problem(build_scenario(preset("paper"), 1))
+    reference = clarabel.solve(problem)
+    lossless = make_method("lda").solve(problem)
+    runs = [make_method("lda", loss=0.3, seed=seed).solve(problem) for seed in (5, 5, 6)]
+    for run in runs:
+        _assert_matches(run, reference)
+    np.testing.assert_array_equal(runs[0].u, runs[1].u)
+    assert runs[0].extras["ledger"] == runs[1].extras["ledger"]
+    assert runs[0].extras["ledger"] != runs[2].extras["ledger"]
+    inner = runs[0].extras["ledger"]["by_phase"]["inner"]
+    assert inner["received_messages"] < inner["sent_messages"]  # losses happened
+    assert runs[0].messages > lossless.messages
+
+
+def test_warm_start_needs_fewer_outer_iterations(paper_sequence):
+    warm, cold = make_method("lda"), make_method("lda")
+    previous = None
+    warm_outer, cold_outer = [], []
+    for problem in paper_sequence:
+        result = warm.solve(problem, warm_start=previous)
+        warm_outer.append(result.iterations["outer"])
+        cold_outer.append(cold.solve(problem).iterations["outer"])
+        previous = result
+    assert sum(warm_outer[1:]) < sum(cold_outer[1:])
+
+
+def test_cli_solve_reports_lda_counts(tmp_path, capsys):
+    problem = first_step_problem(build_scenario(preset("paper"), 0))
+    path = tmp_path / "pp.json"
+    path.write_text(json.dumps(problem.to_dict()))
+    assert main(["solve", str(path), "--method", "lda", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "optimal"
+    assert set(out["iterations"]) == {"outer", "inner"}
+    assert out["messages"] == out["ledger"]["messages"]
+    assert out["certificate"]["gap_bound"] <= GAP_TOL
