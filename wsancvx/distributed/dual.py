@@ -433,17 +433,19 @@ def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int | None = No
          ) -> FloatArray:
     """Batched max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite).
 
-    A primal active-set method: solve on the free set, bind the components that fall below
-    their bound, release the bound component with the most positive reduced gradient.
+    An active-set iteration started from the components that sit on their bound with a
+    non-positive gradient (rows at λ = 0 that are slack): solve on the free set, bind every
+    component that falls below its bound, release every bound one whose reduced gradient is
+    positive. It usually settles in one or two solves; the cap keeps a cycle finite.
     """
     S, m = g.shape
     if m == 0:
         return np.zeros((S, 0))
-    bound = np.zeros((S, m), dtype=bool)
+    bound = (lb >= 0) & (g <= 0)
     eye = np.eye(m)[None]
     tiny = 1e-13 * np.maximum(1.0, np.max(np.abs(g), axis=1, initial=0.0))[:, None]
     d = lb.copy()
-    for _ in range(max_iter or 3 * m + 3):
+    for _ in range(max_iter or 2 * m + 3):
         free = ~bound
         Qt = np.where(free[:, :, None] & free[:, None, :], Q, 0.0) + bound[:, :, None] * eye
         fixed_part = np.einsum("sij,sj->si", Q, np.where(bound, lb, 0.0))
@@ -454,10 +456,8 @@ def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int | None = No
             bound |= below
             continue
         reduced = g - np.einsum("sij,sj->si", Q, d)
-        cand = np.where(bound, reduced, -np.inf)
-        best = np.argmax(cand, axis=1)
-        release = cand[np.arange(S), best] > tiny[:, 0]
+        release = bound & (reduced > tiny)
         if not np.any(release):
             break
-        bound[np.arange(S)[release], best[release]] = False
+        bound &= ~release
     return np.maximum(d, lb)
