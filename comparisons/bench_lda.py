@@ -49,6 +49,10 @@ def _timed(method: Any, problem: PrimalProblem, warm: SolveResult | None = None
     return result, time.perf_counter() - start
 
 
+def _iters(result: SolveResult, key: str) -> int:
+    return result.iterations[key] if result.iterations else 0
+
+
 def _gap(result: SolveResult, reference: SolveResult) -> float:
     assert result.objective is not None and reference.objective is not None
     return (result.objective - reference.objective) / max(1.0, abs(reference.objective))
@@ -58,7 +62,7 @@ def closed_loop(seed: int, steps: int) -> dict[str, Any]:
     """Section 1: one loop at n_a = 30, both methods on every step."""
     problems = _sequence("paper", seed, steps)
     clarabel, lda = make_method("clarabel"), make_method("lda")
-    t_c, t_w, t_cold, gaps, viol = [], [], [], [], []
+    t_c, t_w, t_cold, gaps, viol, cert, ref_ok = [], [], [], [], [], [], []
     previous = None
     for problem in problems:
         ref, tc = _timed(clarabel, problem)
@@ -70,7 +74,10 @@ def closed_loop(seed: int, steps: int) -> dict[str, Any]:
         t_cold.append(tcold)
         gaps.append(_gap(res, ref))
         viol.append(res.max_violation or 0.0)
-    return {"t_clarabel": t_c, "t_warm": t_w, "t_cold": t_cold, "gap": gaps, "viol": viol}
+        cert.append(res.certificate.gap_bound if res.certificate else float("inf"))
+        ref_ok.append(ref.certificate is not None and ref.certificate.is_optimal())
+    return {"t_clarabel": t_c, "t_warm": t_w, "t_cold": t_cold, "gap": gaps, "viol": viol,
+            "cert": cert, "ref_ok": ref_ok}
 
 
 def scaling(sizes: list[int], steps: int, clarabel_max: int) -> list[dict[str, Any]]:
@@ -146,10 +153,10 @@ def lossy(seeds: list[int], steps: int) -> list[dict[str, Any]]:
             "max_gap": max(abs(_gap(r, ref)) for r, ref in zip(both, refs + loop_refs,
                                                                strict=True)),
             "max_viol": max(r.max_violation or 0.0 for r in both),
-            "outer_first": statistics.mean(r.iterations["outer"] for r in results),
-            "inner_first": statistics.mean(r.iterations["inner"] for r in results),
-            "outer_loop_max": max(r.iterations["outer"] for r in loop_results[1:]),
-            "messages_first": statistics.mean(r.messages for r in results),
+            "outer_first": statistics.mean(_iters(r, "outer") for r in results),
+            "inner_first": statistics.mean(_iters(r, "inner") for r in results),
+            "outer_loop_max": max(_iters(r, "outer") for r in loop_results[1:]),
+            "messages_first": statistics.mean(r.messages or 0 for r in results),
             "delivered": sum(i["received_messages"] for i in inner)
             / max(1, sum(i["sent_messages"] for i in inner)),
         })
@@ -170,6 +177,12 @@ def paper_mode(seeds: list[int]) -> list[dict[str, Any]]:
                          "inner": res.iterations["inner"] if res.iterations else 0,
                          "gap": _gap(res, ref), "viol": res.max_violation, "wall_s": wall})
     return rows
+
+
+def _trusted_gap(loop: dict[str, Any]) -> float:
+    """Largest |gap| of lda to Clarabel over the steps where Clarabel's point is certified."""
+    pairs = zip(loop["gap"], loop["ref_ok"], strict=True)
+    return max((abs(g) for g, ok in pairs if ok), default=0.0)
 
 
 def _hist(values: list[int]) -> str:
@@ -196,9 +209,13 @@ def report(args: argparse.Namespace) -> str:
               f"{1e3 * np.median(tw[1:]):.2f} | {1e3 * np.median(tcold[1:]):.2f} |",
               f"| ratio Clarabel / lda (median of per-step ratios) | 1 | "
               f"{np.median(tc[1:] / tw[1:]):.1f}x | {np.median(tc[1:] / tcold[1:]):.1f}x |",
-              "", f"Steps: {len(tc)}; largest |relative gap| to Clarabel "
-              f"{max(abs(g) for g in loop['gap']):.1e}, largest violation "
-              f"{max(loop['viol']):.1e}.", ""]
+              "", f"Steps: {len(tc)}. lda: largest violation {max(loop['viol']):.1e}, largest "
+              f"certified gap bound {max(loop['cert']):.1e}. Clarabel certified (violation and "
+              f"gap bound <= 1e-6) on {sum(loop['ref_ok'])} steps; there the largest |relative "
+              f"gap| of lda to Clarabel is "
+              f"{_trusted_gap(loop):.1e}."
+              " On the other steps Clarabel's own point violates the constraints (depleted "
+              "batteries, relaxed rows), so the gap to it is not meaningful.", ""]
     lines += ["## 2. Network size (scaled-N, warm lda)", "",
               "| n_a | subsystems | largest | lda ms/step | µs per actuator | "
               "Clarabel ms/step | ratio | max gap |", "| --- | --- | --- | --- | --- | --- | --- |"
