@@ -175,8 +175,14 @@ def first_step_problem(scenario: Scenario) -> PrimalProblem:
     )
 
 
+#: Relative room a relaxed row keeps above the smallest achievable delay. At zero margin the
+#: row and the energy rows of its actuators bind together (KKT degenerate, solvers accurate
+#: only to about the square root of their tolerance); 1e-3 keeps the optimum well-posed.
+RELAX_MARGIN = 1e-3
+
+
 def relax_infeasible_rows(
-    problem: PrimalProblem, policy: str = "relax"
+    problem: PrimalProblem, policy: str = "relax", margin: float = RELAX_MARGIN
 ) -> tuple[PrimalProblem, list[int]]:
     """Make a PP with unmeetable delay rows solvable, under a named policy.
 
@@ -186,8 +192,10 @@ def relax_infeasible_rows(
         The instance.
     policy
         ``"relax"``: raise each infeasible row's T_th to the smallest delay its actuators can
-        achieve (outputs at their admissible maximum), times 1 + 1e-6 so that an interior
-        remains; ``"drop"``: remove those rows.
+        achieve (outputs at their admissible maximum), times 1 + ``margin`` so that an
+        interior remains; ``"drop"``: remove those rows.
+    margin
+        See :data:`RELAX_MARGIN`.
 
     Returns
     -------
@@ -209,6 +217,6 @@ def relax_infeasible_rows(
         # A row no admissible output can meet (an actuator with no energy left) is dropped.
         keep = ~(bad & ~np.isfinite(achievable))
         fix = bad & keep
-        T_th[fix] = delay.T_d + achievable[fix] * (1.0 + 1e-6)
+        T_th[fix] = delay.T_d + achievable[fix] * (1.0 + margin)
     rows = DelayRows(coef=delay.coef[keep], T_th=T_th[keep], T_d=delay.T_d, poi=delay.poi[keep])
     return problem.replace(delay=rows if rows.m else None), feasibility.infeasible_rows

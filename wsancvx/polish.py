@@ -41,8 +41,12 @@ class Polished:
 
 
 def _active_sets(
-    problem: PrimalProblem, u: FloatArray, lam_e: FloatArray, lam_t: FloatArray, tol: float
+    problem: PrimalProblem, u: FloatArray, lam_e: FloatArray, lam_t: FloatArray, tol: float,
+    multipliers_only: bool = False,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Rows and bounds taken as active: by multiplier or by a (near-)zero slack; with
+    ``multipliers_only`` the weakly active rows (zero slack, zero multiplier), which make
+    the KKT matrix singular when they outnumber a subsystem's free outputs, are left out."""
     width = np.maximum(1.0, problem.u_max - problem.u_min)
     # Interior-point solvers stop short of a bound: near it (1e-3 of the range) and pushed
     # towards it by the Lagrangian's gradient, the bound is taken as active.
@@ -52,13 +56,19 @@ def _active_sets(
     near = 1e-3 * width
     at_lo = (u <= problem.u_min + tol * width) | ((u <= problem.u_min + near) & (push > 0))
     at_hi = (u >= problem.u_max - tol * width) | ((u >= problem.u_max - near) & (push < 0))
+    # An actuator with (almost) no energy left is held at 0 by its bound, not by its energy
+    # row, whose gradient vanishes there (no multiplier exists for it).
+    empty = problem.energy_radius <= 1e-9 * np.maximum(1.0, problem.u_max)
+    at_lo |= empty & (problem.u_min == 0)
+    at_hi |= empty & (problem.u_max == 0)
     g_e = problem.energy_values(u) / np.maximum(1.0, problem.E_res)
     lam_scale = max(1e-300, float(np.max(np.abs(np.concatenate([lam_e, lam_t, [0.0]])))))
-    energy = np.flatnonzero((lam_e > tol * lam_scale) | (g_e > -tol))
+    slack_tol = np.inf if multipliers_only else -tol  # inf: no row is active by slack alone
+    energy = np.flatnonzero(((lam_e > tol * lam_scale) | (g_e > slack_tol)) & ~empty)
     delay = np.zeros(0, dtype=np.int64)
     if problem.delay is not None and problem.delay.m:
         g_t = problem.delay_values(u) / problem.delay.budget
-        delay = np.flatnonzero((lam_t > tol * lam_scale) | (g_t > -tol))
+        delay = np.flatnonzero((lam_t > tol * lam_scale) | (g_t > slack_tol))
     # An output held by an active energy row is not also held by a bound.
     held = np.zeros(problem.n_a, dtype=bool)
     held[energy] = True
@@ -83,7 +93,26 @@ def polish(
     u_in = np.asarray(u, dtype=np.float64)
     lam_e_in = np.maximum(np.asarray(lam_energy, dtype=np.float64), 0.0)
     lam_t_in = np.maximum(np.asarray(lam_delay, dtype=np.float64), 0.0)
-    act_e, act_t, at_lo, at_hi = _active_sets(problem, u_in, lam_e_in, lam_t_in, tol)
+    for multipliers_only in (False, True):
+        sets = _active_sets(problem, u_in, lam_e_in, lam_t_in, tol, multipliers_only)
+        point = _active_set_newton(problem, u_in, lam_e_in, lam_t_in, sets, max_steps,
+                                   max_rounds)
+        if point is not None:
+            return point
+    return None
+
+
+def _active_set_newton(
+    problem: PrimalProblem,
+    u_in: FloatArray,
+    lam_e_in: FloatArray,
+    lam_t_in: FloatArray,
+    sets: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]],
+    max_steps: int,
+    max_rounds: int,
+) -> Polished | None:
+    """Newton on an active set, corrected until signs and bounds are consistent."""
+    act_e, act_t, at_lo, at_hi = sets
     for _ in range(max_rounds):
         solved = _newton(problem, u_in, act_e, act_t, at_lo, at_hi, lam_e_in, lam_t_in,
                          max_steps)
@@ -96,16 +125,22 @@ def polish(
         above = point.u > problem.u_max
         grad = problem.lagrangian_gradient(point.u, point.lam_energy, point.lam_delay)
         scale = 1e-9 * max(1.0, float(np.max(np.abs(problem.gradient(point.u)))))
-        release_lo = at_lo & (grad < -scale)  # the gradient pulls it off its bound
-        release_hi = at_hi & (grad > scale)
+        held = problem.energy_radius <= 1e-9 * np.maximum(1.0, problem.u_max)  # no energy
+        release_lo = at_lo & (grad < -scale) & ~held  # the gradient pulls it off its bound
+        release_hi = at_hi & (grad > scale) & ~held
+        violated_t = np.setdiff1d(
+            np.flatnonzero(problem.delay_values(point.u) > 1e-12 * problem.delay.budget),
+            act_t) if problem.delay is not None and problem.delay.m \
+            else np.zeros(0, dtype=np.int64)
         changes = (negative_e.any() or negative_t.any() or below.any() or above.any()
-                   or release_lo.any() or release_hi.any())
+                   or release_lo.any() or release_hi.any() or len(violated_t) > 0)
         if not changes:
             return point if _admissible(problem, point.u, point.lam_energy,
                                         point.lam_delay, free) else None
         # Rows with negative multipliers leave, outputs pushed past a bound join it, and
         # bounds whose multiplier would be negative are released.
-        act_e, act_t = act_e[~negative_e], act_t[~negative_t]
+        act_e = act_e[~negative_e]
+        act_t = np.union1d(act_t[~negative_t], violated_t).astype(np.int64)
         at_lo = (at_lo & ~release_lo) | below
         at_hi = (at_hi & ~release_hi) | above
     return None
@@ -239,11 +274,12 @@ def _admissible(
     """Signs of multipliers (rows and bounds) and feasibility of the polished point."""
     if np.any(lam_e < 0) or np.any(lam_t < 0):
         return False
+    held = problem.energy_radius <= 1e-9 * np.maximum(1.0, problem.u_max)
     if problem.max_violation(u) > 1e-10:
         return False
     grad = problem.lagrangian_gradient(u, lam_e, lam_t)
     scale = max(1.0, float(np.max(np.abs(problem.gradient(u)))))
-    bound = np.setdiff1d(np.arange(problem.n_a), free)
+    bound = np.setdiff1d(np.arange(problem.n_a), np.union1d(free, np.flatnonzero(held)))
     at_lo = bound[np.isclose(u[bound], problem.u_min[bound])]
     at_hi = bound[np.isclose(u[bound], problem.u_max[bound])]
     # At a lower bound the gradient must push down (μ_lo = grad >= 0); at an upper bound up.

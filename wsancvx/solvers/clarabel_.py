@@ -166,9 +166,10 @@ class _Model:
         # Only where the energy radius is the binding side *and* the output sits on it: an
         # interior-point dual of 1e-10 at u = 0 would otherwise read as a huge λ_E.
         near = 1e-6 * np.maximum(1.0, radius)
-        upper = np.where((radius <= problem.u_max) & (u >= radius - near),
+        binding = radius > 1e-9 * np.maximum(1.0, problem.u_max)  # at radius 0 the bound holds
+        upper = np.where(binding & (radius <= problem.u_max) & (u >= radius - near),
                          np.asarray(self.upper.dual_value), 0.0)
-        lower = np.where((-radius >= problem.u_min) & (u <= -radius + near),
+        lower = np.where(binding & (-radius >= problem.u_min) & (u <= -radius + near),
                          np.asarray(self.lower.dual_value), 0.0)
         slope = 2.0 * ew * np.maximum(np.abs(u), 1e-12)
         # ∂(Δ k_p u²)/∂u = 2 Δ k_p u, so μ = λ_E · 2 Δ k_p |u| at the active side.
