@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wsancvx.errors import MethodNotApplicable, MethodNotFound
-from wsancvx.reference import reference_problems, tolerance
+from wsancvx.reference import NOT_CONVERGENT, reference_problems, tolerance
 from wsancvx.result import Status
 from wsancvx.solvers import REGISTRY, available_methods, make_method, method_info, solve
 
@@ -27,8 +27,13 @@ def test_method_reaches_reference_answer(method, ref):
         assert result.infeasible_rows == list(ref.infeasible_rows)
         assert result.u is None
         return
-    tol = tolerance(method)
     assert result.u is not None, result.message
+    if method in NOT_CONVERGENT:  # shown as printed: it must stop and say how it stopped
+        assert result.status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE,
+                                 Status.ITERATION_LIMIT)
+        assert result.iterations is not None and result.iterations["outer"] >= 1
+        return
+    tol = tolerance(method)
     J_star = ref.problem.objective(ref.u_star)
     assert abs(result.objective - J_star) <= tol.objective * max(1.0, abs(J_star))
     assert result.max_violation <= tol.violation

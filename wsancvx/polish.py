@@ -64,14 +64,22 @@ def _active_sets(
     g_e = problem.energy_values(u) / np.maximum(1.0, problem.E_res)
     lam_scale = max(1e-300, float(np.max(np.abs(np.concatenate([lam_e, lam_t, [0.0]])))))
     slack_tol = np.inf if multipliers_only else -tol  # inf: no row is active by slack alone
-    energy = np.flatnonzero(((lam_e > tol * lam_scale) | (g_e > slack_tol)) & ~empty)
+    # By multiplier: the (relative) multiplier must also dominate the (relative) slack, as
+    # at an interior-point iterate λ_i (-g_i) ≈ μ makes both small for inactive rows.
+    energy = np.flatnonzero(((lam_e > np.maximum(tol, -g_e) * lam_scale) | (g_e > slack_tol))
+                            & ~empty)
     delay = np.zeros(0, dtype=np.int64)
     if problem.delay is not None and problem.delay.m:
         g_t = problem.delay_values(u) / problem.delay.budget
-        delay = np.flatnonzero((lam_t > tol * lam_scale) | (g_t > slack_tol))
-    # An output held by an active energy row is not also held by a bound.
+        delay = np.flatnonzero((lam_t > np.maximum(tol, -g_t) * lam_scale) | (g_t > slack_tol))
+    # An output held by an active energy row is not also held by a bound, and an output in
+    # an active delay row cannot sit on a bound at or below 0 (its delay term would be
+    # infinite): a tiny η_j makes its implied lower bound tiny, not zero.
     held = np.zeros(problem.n_a, dtype=bool)
     held[energy] = True
+    in_delay = np.zeros(problem.n_a, dtype=bool)
+    in_delay[_delay_actuators(problem, delay)] = True
+    at_lo &= ~(in_delay & (problem.u_min <= 0))
     return energy, delay, at_lo & ~held, at_hi & ~held
 
 

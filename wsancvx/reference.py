@@ -6,7 +6,6 @@ uses the same tolerances to judge success.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,13 +41,15 @@ TOLERANCES: dict[str, Tolerance] = {
     "ipopt": Tolerance(1e-7, 1e-7, 1e-4),
     "sumt": Tolerance(1e-6, 1e-6, 1e-3),
     "lda": Tolerance(1e-6, 1e-6, 1e-3),
-    # Algorithm 2 as printed stops when ||Δu||² <= ε and ||Δλ||² <= ε with ε = 0.01 in absolute
-    # terms; with a stable δ (1e-3) both tests pass at the first iterations, far from the
-    # optimum (measured in docs/lda.md). The printed method is kept to show that behaviour,
-    # so this row checks only that it returns outputs; ``lda`` carries the accuracy claim.
-    "lda-paper": Tolerance(math.inf, math.inf, 1e300),  # numpy rejects atol = inf
 }
 DEFAULT_TOLERANCE = Tolerance(1e-6, 1e-6, 1e-3)
+
+#: Methods shipped to show how they behave, not claimed to reach the optimum. Algorithm 2 as
+#: printed stops when ||Δu||² <= ε and ||Δλ||² <= ε with ε = 0.01 in absolute terms; with a
+#: stable δ (1e-3) both tests pass after a few iterations, far from the optimum (measured in
+#: docs/lda.md). They are judged by the default tolerance like every method (and fail it);
+#: the reference tests only check that they terminate with a result.
+NOT_CONVERGENT: frozenset[str] = frozenset({"lda-paper"})
 
 
 def tolerance(method: str) -> Tolerance:
