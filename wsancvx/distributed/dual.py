@@ -50,6 +50,10 @@ BoolArray = NDArray[np.bool_]
 #: Floats in a member's outer bundle besides its row terms: curvature, gradient, bound
 #: status, share of J, share of the dual bound.
 BUNDLE_FIXED_FLOATS = 5
+#: Cap on V / T in the power-transformed Newton right-hand side (see :meth:`Engine.dual_step`).
+RATIO_CAP = 1e3
+#: Relative overshoot of a flat step past the breakpoint, so the released output is free.
+BREAK_OVERSHOOT = 1e-6
 
 
 @dataclass
@@ -301,25 +305,55 @@ class Engine:
                   u_head: FloatArray, rho: FloatArray, extend: BoolArray) -> FloatArray:
         """The head's proposal for the next multipliers."""
         cls = step.cls
-        S, m, n = step.C.shape
+        _, m, n = step.C.shape
+        eye_n = np.eye(n)[None]
         free = (b["status"] == 0) & cls.real
         us = np.where(step.in_row, u_head, 1.0)
         jac = np.where(step.C > 0, -2.0 * b["terms"] / us[:, None, :], 0.0)  # (S, m, n)
-        H = 2.0 * cls.P + b["curv"][:, :, None] * np.eye(n)[None] - \
-            2.0 * np.diagonal(cls.P, axis1=1, axis2=2)[:, :, None] * np.eye(n)[None]
-        both = free[:, :, None] & free[:, None, :]
-        Ht = np.where(both, H, 0.0) + (~free)[:, :, None] * np.eye(n)[None]
-        jF = jac * free[:, None, :]
-        X = np.linalg.solve(Ht, np.swapaxes(jF, 1, 2))  # (S, n, m)
-        M = jF @ X
-        diagH = np.diagonal(H, axis1=1, axis2=2)
+        diagH = b["curv"]
+        H = 2.0 * cls.P + (diagH - 2.0 * np.diagonal(cls.P, axis1=1, axis2=2))[:, :, None] * eye_n
         Dreg = np.sum(jac * jac / diagH[:, None, :], axis=2)
         Dreg = np.where(step.rmask, np.maximum(Dreg, 1e-300), 1.0)
         g = h["g"]
         lb = -np.where(step.rmask, step.lam, 0.0)
-        Q = M + rho[:, None, None] * Dreg[:, :, None] * np.eye(m)[None]
-        d = nnqp(Q, np.where(step.rmask, g, 0.0), lb)
-        # Extend a flat step (bound-pinned outputs) to the first breakpoint.
+        reg = rho[:, None, None] * Dreg[:, :, None] * np.eye(m)[None]
+        status, grad = b["status"], b["grad"]
+        pinned = (status != 0) & cls.real
+
+        def model(free: BoolArray) -> tuple[FloatArray, FloatArray]:
+            both = free[:, :, None] & free[:, None, :]
+            Ht = np.where(both, H, 0.0) + (~free)[:, :, None] * eye_n
+            jF = jac * free[:, None, :]
+            rhs_u = np.concatenate([np.swapaxes(jF, 1, 2), (grad * free)[:, :, None]], axis=2)
+            X = np.linalg.solve(Ht, rhs_u)
+            M = jF @ X[:, :, :m]
+            # rows move by -J_F H_FF⁻¹ ∇_F L as well: the gradient of the outputs that the
+            # step releases from a bound (and what the inner layer left) must be overcome
+            offset = (jF @ X[:, :, m:])[:, :, 0]
+            # Newton on the row values raised to the power -2 (the free part of a row falls
+            # like 1/sqrt(λ) when its outputs are driven by the delay terms): the right-hand
+            # side M d = V ((V / T)² - 1) / 2, V the free terms, T = 1 - the pinned terms.
+            V = np.sum(b["terms"] * free[:, None, :], axis=2)
+            T = 1.0 - np.sum(b["terms"] * ~free[:, None, :], axis=2)
+            ok = step.rmask & (V > 0) & (T > 0)
+            ratio = np.minimum(V / np.where(ok, T, 1.0), RATIO_CAP)
+            rhs = np.where(ok, V * (ratio * ratio - 1.0) * 0.5, np.where(step.rmask, g, 0.0))
+            rhs = rhs - np.where(step.rmask, offset, 0.0)
+            return M, nnqp(M + reg, rhs, lb)
+
+        M, d = model(free)
+        # Outputs the step releases from their bound join the model (the dual's curvature
+        # grows on the next piece), and the step is recomputed.
+        rate = np.einsum("smn,sm->sn", jac, d)
+        release = pinned & (((status == -1) & (grad + rate < 0)) |
+                            ((status == 1) & (grad + rate > 0)))
+        again = np.any(release, axis=1)
+        if np.any(again):
+            M2, d2 = model(free | release)
+            M = np.where(again[:, None, None], M2, M)
+            d = np.where(again[:, None], d2, d)
+            rate = np.einsum("smn,sm->sn", jac, d)
+        # A flat model (every output that moves the rows is pinned): go to the first breakpoint.
         gd = np.sum(g * d, axis=1)
         dMd = np.einsum("si,sij,sj->s", d, M, d)
         flat = dMd < 1e-3 * rho * np.sum(Dreg * d * d, axis=1)
@@ -327,15 +361,12 @@ class Engine:
             t_model = np.where(dMd > 0, gd / dMd, np.inf)
             neg = d < 0
             t_proj = np.min(np.where(neg, -lb / np.where(neg, -d, 1.0), np.inf), axis=1)
-            rate = np.einsum("smn,sm->sn", jac, d)
-            status, grad = b["status"], b["grad"]
             tb = np.where((status == 1) & cls.real & (rate > 0), -grad / rate, np.inf)
             tb = np.minimum(tb, np.where((status == -1) & (rate < 0), -grad / rate, np.inf))
-        t_break = np.min(tb, axis=1)
-        t = np.ones(S)
-        use = extend & flat & (t_break > 1.0) & (gd > 0)
-        t = np.where(use, np.clip(np.minimum(np.minimum(t_model, t_break), t_proj), 1.0, 1e8),
-                     t)
+        t_break = np.min(tb, axis=1) * (1.0 + BREAK_OVERSHOOT)
+        use = extend & flat & (t_break > 0) & (gd > 0)
+        t = np.where(use, np.clip(np.minimum(np.minimum(t_model, t_break), t_proj), 0.0, 1e8),
+                     1.0)
         return np.maximum(step.lam + t[:, None] * d, 0.0) * step.rmask
 
     # ------------------------------------------------------------------- one step
