@@ -16,6 +16,7 @@ from wsancvx.simulation import (
     register_controller,
     simulate,
 )
+from wsancvx.simulation.loop import ENERGY_FLOOR
 from wsancvx.solvers import available_methods
 
 SCENARIO = build_scenario(preset("paper", deployment="covered"), 0)
@@ -35,9 +36,9 @@ def test_outputs_within_bounds_and_energy_accounting(controller):
     assert np.all(u >= cfg.u_min) and np.all(u <= cfg.u_max)
     assert np.all(energy >= 0)
     spent = cfg.dt * cfg.k_p * u**2
-    # Battery: E_res(k+1) = E_res(k) - E_j(k), exactly, while it stays positive.
-    np.testing.assert_allclose(energy[1:], np.maximum(energy[:-1] - spent[:-1], 0.0),
-                               rtol=0, atol=1e-9)
+    # Battery: E_res(k+1) = E_res(k) - E_j(k), exactly, until it is empty (below the floor).
+    left = energy[:-1] - spent[:-1]
+    np.testing.assert_array_equal(energy[1:], np.where(left < ENERGY_FLOOR, 0.0, left))
     assert np.all(spent <= energy + 1e-9)  # never spends more than it holds
     for row in result.records:
         assert row["energy_step"] == pytest.approx(float(spent[row["k"] - 1].sum()))

@@ -11,8 +11,9 @@ Timeline of step k (k = 1..steps; x(0) holds the step-1 events):
    delay its actuators can achieve, or ``drop`` it), counted in the record;
 6. the controller's u(k), projected onto the admissible box (bounds and energy), then the
    actuator-fault model;
-7. energy: E_j(k) = Δ k_p u_j(k)²; ``battery`` mode: E_res(k+1) = E_res(k) − E_j(k),
-   ``per-step`` mode: E_res(k+1) = E0.
+7. energy: E_j(k) = Δ k_p u_j(k)²; ``battery`` mode: E_res(k+1) = E_res(k) − E_j(k)
+   (a battery below :data:`ENERGY_FLOOR` counts as empty), ``per-step`` mode:
+   E_res(k+1) = E0.
 
 The same scenario, configuration and seed give the same trajectory.
 """
@@ -187,6 +188,18 @@ class SimulationResult:
         }
 
 
+#: Residual energy below which a battery counts as empty (J). Spending at the energy radius
+#: otherwise leaves 1e-11, 1e-15, 1e-20 J step after step, boxes of width 1e-6 and below,
+#: and per-step problems that interior-point methods cannot scale.
+ENERGY_FLOOR = 1e-6
+
+
+def deplete(energy: FloatArray, spent: FloatArray, floor: float = ENERGY_FLOOR) -> FloatArray:
+    """Battery bookkeeping: E_res(k+1) = E_res(k) - E_j(k), and 0 below ``floor``."""
+    left = energy - spent
+    return np.where(left < floor, 0.0, left)
+
+
 def settling_step(values: FloatArray, tolerance: float = 0.1, tail: int = 10) -> int:
     """First step after which ``values`` stay within ``tolerance`` (relative) of their final
     level (the mean of the last ``tail`` steps): the error convergence speed of Fig. 6."""
@@ -296,7 +309,7 @@ def simulate(
             "E_res": energy.tolist(),
         })
         if cfg.energy_mode == "battery":
-            energy = np.maximum(energy - spent, 0.0)
+            energy = deplete(energy, spent)
         u_prev = u
     return SimulationResult(
         records=records,
