@@ -37,13 +37,8 @@ from scipy.sparse.linalg import spsolve
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult, Status
 from wsancvx.solvers.base import Method, RawSolution
-from wsancvx.solvers.ipopt_ import (
-    CasadiPP,
-    DelaySlots,
-    delay_slots,
-    objective_scale,
-    structure_key,
-)
+from wsancvx.solvers.ipopt_ import CasadiPP, objective_scale
+from wsancvx.solvers.structure import DelaySlots, delay_slots, structure_key
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -177,7 +177,8 @@ def _newton(
     residual = previous = np.inf
     scale = max(1.0, problem.objective(u))
     for step in range(1, max_steps + 1):
-        F, K = _kkt(problem, u, free, act_e, act_t, lam_e, lam_t)
+        with np.errstate(over="ignore"):  # tiny outputs only occur on rows to be rejected
+            F, K = _kkt(problem, u, free, act_e, act_t, lam_e, lam_t)
         residual = float(np.max(np.abs(F), initial=0.0))
         # Converged, or stalled at rounding level once already accurate.
         if residual <= 1e-14 * scale or (residual >= previous and residual <= 1e-10 * scale):
@@ -216,19 +217,6 @@ def _kkt(
     lam_t: FloatArray,
 ) -> tuple[FloatArray, FloatArray | sparse.spmatrix]:
     """Residual and Jacobian of the reduced KKT system (dense when small)."""
-    with np.errstate(over="ignore"):  # tiny outputs only occur on rows about to be rejected
-        return _kkt_system(problem, u, free, act_e, act_t, lam_e, lam_t)
-
-
-def _kkt_system(
-    problem: PrimalProblem,
-    u: FloatArray,
-    free: NDArray[np.int64],
-    act_e: NDArray[np.int64],
-    act_t: NDArray[np.int64],
-    lam_e: FloatArray,
-    lam_t: FloatArray,
-) -> tuple[FloatArray, FloatArray | sparse.spmatrix]:
     dense = problem.n_a <= DENSE_LIMIT
     ew = problem.energy_weight
     safe_u = np.where(u > 0, u, 1.0)  # columns with u <= 0 carry no delay term here

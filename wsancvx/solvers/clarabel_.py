@@ -23,10 +23,8 @@ of order 1e5 to 1e6). Multipliers are mapped back to the original scaling.
 
 from __future__ import annotations
 
-import hashlib
 import time
 import warnings
-from dataclasses import dataclass
 from typing import Any
 
 import cvxpy as cp
@@ -38,6 +36,7 @@ from wsancvx.polish import polish
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult, Status
 from wsancvx.solvers.base import Method, RawSolution
+from wsancvx.solvers.structure import DelaySlots, delay_slots, structure_key
 
 FloatArray = NDArray[np.float64]
 
@@ -57,47 +56,10 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 }
 
 
-@dataclass
-class _Slots:
-    """Delay-term slots: (row, actuator) pairs in the compiled model."""
-
-    rows: NDArray[np.int64]  # slot row of each pair
-    cols: NDArray[np.int64]  # actuator of each pair
-    n_rows: int
-    by_poi: bool  # rows are POIs (the model serves any event set on this topology)
-
-
-def _slots(problem: PrimalProblem) -> _Slots:
-    """Use the support of B (rows = POIs) when the delay rows fit it, else the rows' own."""
-    B_support = problem.B != 0
-    delay = problem.delay
-    if delay is None:
-        rows, cols = np.nonzero(B_support)
-        return _Slots(rows, cols, problem.n_p, True)
-    pois = delay.poi
-    fits = len(np.unique(pois)) == len(pois) and not np.any((delay.coef > 0) & ~B_support[pois])
-    if fits:
-        rows, cols = np.nonzero(B_support)
-        return _Slots(rows, cols, problem.n_p, True)
-    rows, cols = np.nonzero(delay.coef > 0)
-    return _Slots(rows, cols, delay.m, False)
-
-
-def _structure_key(problem: PrimalProblem, slots: _Slots) -> str:
-    digest = hashlib.sha1()
-    digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
-    digest.update(problem.B.tobytes())
-    digest.update(slots.rows.tobytes())
-    digest.update(slots.cols.tobytes())
-    digest.update(bytes([slots.by_poi]))
-    digest.update(np.int64(slots.n_rows).tobytes())
-    return digest.hexdigest()
-
-
 class _Model:
     """A compiled DPP model for one structure."""
 
-    def __init__(self, problem: PrimalProblem, slots: _Slots) -> None:
+    def __init__(self, problem: PrimalProblem, slots: DelaySlots) -> None:
         n_a, n_p, nnz = problem.n_a, problem.n_p, len(slots.rows)
         self.slots = slots
         self.u = cp.Variable(n_a, name="u")
@@ -142,15 +104,9 @@ class _Model:
         self.p_en.value = scale * problem.alpha * problem.energy_weight
         self.lo.value = np.maximum(problem.u_min, -problem.energy_radius)
         self.hi.value = np.minimum(problem.u_max, problem.energy_radius)
-        budgets = np.ones(self.slots.n_rows)
+        per_slot, budgets, _ = self.slots.load(problem)
         if self.delay is not None:
-            q = np.zeros(len(self.slots.rows))
-            if problem.delay is not None and problem.delay.m:
-                coef_slots = np.zeros((self.slots.n_rows, problem.n_a))
-                row_of = problem.delay.poi if self.slots.by_poi else np.arange(problem.delay.m)
-                coef_slots[row_of] = problem.delay.coef / problem.delay.budget[:, None]
-                budgets[row_of] = problem.delay.budget
-                q = np.cbrt(coef_slots[self.slots.rows, self.slots.cols])
+            q = np.cbrt(per_slot)
             self.q.value = q
             width = np.abs(problem.u_max - problem.u_min) + np.abs(problem.u_min) + 1.0
             self.big.value = np.where(q > 0, 0.0, width[self.slots.cols])
@@ -198,8 +154,8 @@ class ClarabelMethod(Method):
         self._models: dict[str, _Model] = {}
 
     def _model(self, problem: PrimalProblem) -> tuple[_Model, float]:
-        slots = _slots(problem)
-        key = _structure_key(problem, slots)
+        slots = delay_slots(problem)
+        key = structure_key(problem, slots)
         start = time.perf_counter()
         if key not in self._models:
             self._models[key] = _Model(problem, slots)
@@ -224,7 +180,7 @@ class ClarabelMethod(Method):
             lam_e = model.energy_multipliers(problem, scale)
             if problem.delay is not None and problem.delay.m and model.delay is not None:
                 duals = np.asarray(model.delay.dual_value) / (scale * budgets)
-                row_of = problem.delay.poi if model.slots.by_poi else np.arange(problem.delay.m)
+                row_of = model.slots.row_of(problem)
                 lam_t = duals[row_of]
             else:
                 lam_t = np.zeros(problem.m_delay)

@@ -23,7 +23,6 @@ expressions.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +35,7 @@ from scipy import sparse
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult, Status
 from wsancvx.solvers.base import Method, RawSolution
+from wsancvx.solvers.structure import DelaySlots, delay_slots, structure_key
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -60,78 +60,6 @@ _STATUS = {
 }
 
 
-# --------------------------------------------------------------------------- structure
-@dataclass(frozen=True)
-class DelaySlots:
-    """Delay-term slots: the (row, actuator) pairs a built model has room for.
-
-    Attributes
-    ----------
-    rows, cols
-        Slot row and actuator of each pair.
-    n_rows
-        Number of slot rows.
-    by_poi
-        True when slot rows are POIs on the support of B, so that one model serves every
-        event set on a topology (rows without an event get zero coefficients); False when
-        the slots are the instance's own rows.
-    """
-
-    rows: IntArray
-    cols: IntArray
-    n_rows: int
-    by_poi: bool
-
-    @property
-    def nnz(self) -> int:
-        """Number of slots."""
-        return len(self.rows)
-
-    def row_of(self, problem: PrimalProblem) -> IntArray:
-        """Slot row of each delay row of ``problem``."""
-        if problem.delay is None:
-            return np.zeros(0, dtype=np.int64)
-        return problem.delay.poi if self.by_poi else np.arange(problem.delay.m)
-
-    def load(self, problem: PrimalProblem) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """(q, budget, used): q = coef / budget per slot, each slot row's budget, used rows."""
-        q = np.zeros(self.nnz)
-        budget = np.ones(self.n_rows)
-        used = np.zeros(self.n_rows, dtype=bool)
-        if problem.delay is not None and problem.delay.m:
-            row_of = self.row_of(problem)
-            per_row = np.zeros((self.n_rows, problem.n_a))
-            per_row[row_of] = problem.delay.coef / problem.delay.budget[:, None]
-            q = per_row[self.rows, self.cols]
-            budget[row_of] = problem.delay.budget
-            used[row_of] = True
-        return q, budget, used
-
-
-def delay_slots(problem: PrimalProblem) -> DelaySlots:
-    """Slots on the support of B (rows = POIs) when the delay rows fit it, else the rows' own."""
-    support = problem.B != 0
-    delay = problem.delay
-    if delay is not None:
-        pois = delay.poi
-        fits = len(np.unique(pois)) == len(pois) and not np.any((delay.coef > 0) & ~support[pois])
-        if not fits:
-            rows, cols = np.nonzero(delay.coef > 0)
-            return DelaySlots(rows.astype(np.int64), cols.astype(np.int64), delay.m, False)
-    rows, cols = np.nonzero(support)
-    return DelaySlots(rows.astype(np.int64), cols.astype(np.int64), problem.n_p, True)
-
-
-def structure_key(problem: PrimalProblem, slots: DelaySlots) -> str:
-    """A digest of everything a built model depends on (sizes, B, slots)."""
-    digest = hashlib.sha1()
-    digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
-    digest.update(problem.B.tobytes())
-    digest.update(slots.rows.tobytes())
-    digest.update(slots.cols.tobytes())
-    digest.update(bytes([slots.by_poi]))
-    digest.update(np.int64(slots.n_rows).tobytes())
-    return digest.hexdigest()
 
 
 def objective_scale(problem: PrimalProblem) -> float:
