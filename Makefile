@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python -m comparisons.bench_centralized
 	$(BIN)/python -m comparisons.bench_methods
 	$(BIN)/python -m comparisons.bench_estimation --quick
+	$(BIN)/python -m comparisons.bench_lda --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info
