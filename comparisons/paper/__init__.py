@@ -37,5 +37,5 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     for name in FIGURES:
         module = _module(name)
         mine = [row for cell in module.cells(quick) for row in by_cell.get(cell.id, [])]
-        sections.append(module.finish(mine, quick, out_dir / "paper"))
+        sections.append(module.finish(mine, quick, out_dir))
     return "\n".join(sections)
