@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python -m comparisons.bench_methods
 	$(BIN)/python -m comparisons.bench_estimation --quick
 	$(BIN)/python -m comparisons.bench_lda --quick
+	$(BIN)/python -m comparisons.bench_simulation
 
 clean:
 	rm -rf $(VENV) build *.egg-info
