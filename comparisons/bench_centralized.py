@@ -29,7 +29,7 @@ def measure(n: int, repeats: int, polish: bool) -> dict[str, float]:
     first = method.solve(first_step_problem(scenario))
     first_wall = time.perf_counter() - start
     rng = np.random.default_rng(1)
-    walls, own = [], []
+    walls, own, model = [], [], []
     for _ in range(repeats):
         x_hat = rng.uniform(0.0, 20.0, scenario.n_p)
         energy = rng.uniform(600.0, 1000.0, scenario.n_a)
@@ -38,12 +38,14 @@ def measure(n: int, repeats: int, polish: bool) -> dict[str, float]:
         result = method.solve(problem)
         walls.append(time.perf_counter() - start)
         own.append(result.solve_time_s)
+        model.append(result.setup_time_s + result.solve_time_s)
         assert result.ok, result.message
     return {
         "n_a": n,
         "first_wall_s": first_wall,
         "compile_s": first.setup_time_s,
         "resolve_wall_s": statistics.median(walls),
+        "cvxpy_resolve_s": statistics.median(model),
         "clarabel_own_s": statistics.median(own),
     }
 
@@ -59,20 +61,22 @@ def main(argv: list[str] | None = None) -> str:
     lines = [
         "# CVXPY -> Clarabel: compile and re-solve times",
         "",
-        "| n_a | compile (s) | compile / n_a (ms) | re-solve wall (ms) | Clarabel own (ms) "
-        "| re-solve / own | re-solve wall, with polish (ms) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| n_a | compile (s) | compile / n_a (ms) | CVXPY re-solve (ms) | Clarabel own (ms) "
+        "| CVXPY re-solve / own | Method.solve wall (ms) | with polish (ms) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for n in sizes:
         plain = measure(n, repeats, polish=False)
         polished = measure(n, repeats, polish=True)
         lines.append(
             f"| {n} | {plain['compile_s']:.3f} | {1e3 * plain['compile_s'] / n:.2f} "
-            f"| {1e3 * plain['resolve_wall_s']:.2f} | {1e3 * plain['clarabel_own_s']:.2f} "
-            f"| {plain['resolve_wall_s'] / plain['clarabel_own_s']:.2f} "
-            f"| {1e3 * polished['resolve_wall_s']:.2f} |"
+            f"| {1e3 * plain['cvxpy_resolve_s']:.2f} | {1e3 * plain['clarabel_own_s']:.2f} "
+            f"| {plain['cvxpy_resolve_s'] / plain['clarabel_own_s']:.2f} "
+            f"| {1e3 * plain['resolve_wall_s']:.2f} | {1e3 * polished['resolve_wall_s']:.2f} |"
         )
-    lines += ["", f"Median of {repeats} re-solves with new x̂ and E_res; one process, one run."]
+    lines += ["", f"Median of {repeats} re-solves with new x̂ and E_res; one process, one run. "
+              "CVXPY re-solve: parameter update + Clarabel (the model's set-up and solve "
+              "times); Method.solve wall adds the closed-form pre-check and the certificate."]
     text = "\n".join(lines)
     print(text)
     out = Path(args.out)

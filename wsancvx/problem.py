@@ -333,6 +333,11 @@ class PrimalProblem:
     # ----------------------------------------------------------- feasibility
     def feasibility(self) -> Feasibility:
         """Closed-form feasibility: each delay row at the largest admissible outputs."""
+        return self._feasibility
+
+    @cached_property
+    def _feasibility(self) -> Feasibility:
+        # The instance is immutable, so the check is computed once per instance.
         u_cap = np.minimum(self.u_max, self.energy_radius)
         lower = np.maximum(self.u_min, -self.energy_radius)
         bad_actuators = np.flatnonzero(lower > u_cap + 1e-12 * np.maximum(1.0, np.abs(u_cap)))
