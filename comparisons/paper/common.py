@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from comparisons.report import markdown_table, write_tables
+from comparisons.report import save_figure as report_save_figure
 from comparisons.store import Cell, ResultStore
 
 SUITE = "paper"
@@ -54,34 +56,18 @@ def frame(rows: Sequence[dict[str, Any]]) -> Any:
     return pd.DataFrame.from_records(list(rows))
 
 
-def markdown_table(table: Any, floatfmt: str = ".4g") -> str:
-    """A DataFrame as a Markdown table (no extra dependency)."""
-    columns = [str(c) for c in table.columns]
-    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
-    for values in table.itertuples(index=False):
-        cells = [format(v, floatfmt) if isinstance(v, float) else str(v) for v in values]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def write_table(table: Any, out_dir: Path, name: str) -> str:
-    """Write CSV and Markdown; return the Markdown."""
+    """Write CSV and Markdown (the report's writers); return the Markdown."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out_dir / f"{name}.csv", index=False)
-    text = markdown_table(table)
-    (out_dir / f"{name}.md").write_text(text + "\n")
-    return text
+    write_tables(table, out_dir, name, digits=4)
+    return markdown_table(table, digits=4)
 
 
 def save_figure(figure: Any, out_dir: Path, name: str) -> str:
-    """Save PNG and PDF; return the PNG's file name."""
-    import matplotlib.pyplot as plt
-
+    """Save PNG and PDF (the report's writer); return the PNG's file name."""
     out_dir.mkdir(parents=True, exist_ok=True)
     figure.tight_layout()
-    for suffix in ("png", "pdf"):
-        figure.savefig(out_dir / f"{name}.{suffix}", dpi=130)
-    plt.close(figure)
+    report_save_figure(figure, out_dir, name)
     return f"{name}.png"
 
 
