@@ -180,18 +180,19 @@ def test_cli_solve_reports_lda_counts(tmp_path, capsys):
     assert out["certificate"]["gap_bound"] <= GAP_TOL
 
 
-@pytest.mark.parametrize(("deployment", "seed"),
-                         [("uniform", 1), ("uniform", 2), ("covered", 1), ("covered", 2)])
-def test_closed_loop_needs_at_most_8_outer_iterations_after_the_first_step(deployment, seed):
+@pytest.mark.parametrize("events", ["parallel", "sequential", "sequential-late"])
+@pytest.mark.parametrize("deployment", ["uniform", "covered"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_loop_needs_at_most_8_outer_iterations_after_the_first_step(events, deployment,
+                                                                           seed):
     """Fig. 4(c): warm-started steps of a 50-step loop need <= 8 outer iterations.
 
-    Verified runs only: on uniform seed 0 (step 32) and covered seed 0 (step 38) one step
-    each still needs more (16 and 9); see docs/lda.md.
+    All 18 runs verified (three event patterns, both deployments, seeds 0-2); see docs/lda.md.
     """
     from wsancvx.simulation import SimulationConfig, simulate
 
     scenario = build_scenario(preset("paper", deployment=deployment), seed)
-    run = simulate(scenario, SimulationConfig(steps=50, controller="lda"))
+    run = simulate(scenario, SimulationConfig(steps=50, controller="lda", events=events))
     outer = [row["iterations_outer"] for row in run.records]
     assert len(outer) == 50
     assert max(outer[1:]) <= 8, outer

@@ -367,7 +367,10 @@ class Engine:
         use = extend & flat & (t_break > 0) & (gd > 0)
         t = np.where(use, np.clip(np.minimum(np.minimum(t_model, t_break), t_proj), 0.0, 1e8),
                      1.0)
-        return np.maximum(step.lam + t[:, None] * d, 0.0) * step.rmask
+        lam = np.maximum(step.lam + t[:, None] * d, 0.0)
+        est, entering = entering_estimate(step, b, h, u_head)
+        lam = np.where(entering & extend[:, None], np.maximum(lam, est), lam)
+        return lam * step.rmask
 
     # ------------------------------------------------------------------- one step
     def run(self) -> None:
@@ -453,6 +456,53 @@ class Engine:
         """
         floats = np.where(active[:, None], step.rows_per_actuator, 0)
         self._until_delivered(step, notify, floats, self._count_from_head)
+
+
+def entering_estimate(step: ClassStep, b: dict[str, FloatArray], h: dict[str, FloatArray],
+                      u_head: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """The head's estimate of the multipliers of violated rows at λ = 0 (new or released).
+
+    From λ = 0 the dual is curved the wrong way for Newton (the outputs respond to the
+    first units of λ much more than near the optimum), so Newton climbs by small factors.
+    The head instead predicts where the row's outputs must go — its movable outputs (not
+    resting on their upper bound) scaled by s = sqrt(V/T), which makes the row tight — and
+    fits the entering multipliers to the stationarity of those outputs there,
+    Σ_r λ_r 2 ĉ_rj / u_j'³ = ∂_j J(u'), by non-negative least squares (other rows' λ held).
+    ∂_j J(u') = grad_j + 2 μ_j / u_j³ + 2 (P (u' - u))_j, from the bundle and P_i.
+    """
+    cls = step.cls
+    C = step.C
+    entering = step.rmask & (step.lam <= 0) & (h["g"] > 0)
+    if not np.any(entering):
+        return np.zeros_like(step.lam), entering
+    inrow = C > 0
+    us = np.where(step.in_row, u_head, 1.0)
+    movable = cls.real & (b["status"] != 1)
+    terms = b["terms"]
+    V = np.sum(terms * movable[:, None, :], axis=2)
+    T = 1.0 - np.sum(terms * ~movable[:, None, :], axis=2)
+    ok = entering & (V > 0) & (T > 0)
+    scale_r = np.sqrt(np.where(ok, V / np.where(ok, T, 1.0), 1.0))  # (S, m)
+    # an output in several entering rows takes the largest scale
+    scale = np.max(np.where(inrow & ok[:, :, None], scale_r[:, :, None], 1.0), axis=1)
+    scale = np.where(movable, scale, 1.0)
+    u_new = np.minimum(us * scale, np.where(step.in_row, step.hi, us))
+    u_new = np.maximum(u_new, 1e-300)
+    mu = np.einsum("sm,smn->sn", step.lam, C)
+    dJ = (b["grad"] + 2.0 * mu / (us * us * us)
+          + 2.0 * np.einsum("sij,sj->si", cls.P, np.where(step.in_row, u_new - us, 0.0)))
+    a = 2.0 * C / (u_new * u_new * u_new)[:, None, :]  # (S, m, n)
+    eq = movable & np.any(inrow & ok[:, :, None], axis=1)  # the equations that are fitted
+    rhs = np.where(eq, dJ - np.einsum("sm,smn->sn", np.where(ok, 0.0, step.lam), a), 0.0)
+    aw = a * (eq[:, None, :] & ok[:, :, None])
+    Q = aw @ np.swapaxes(aw, 1, 2)
+    g = np.einsum("smn,sn->sm", aw, rhs)
+    diagq = np.einsum("smm->sm", Q)
+    ridge = 1e-12 * np.max(diagq, axis=1, initial=0.0)[:, None] + 1e-300
+    Q = Q + (np.where(ok, ridge, 1.0))[:, :, None] * np.eye(step.m)[None]
+    g = np.where(ok, g, 0.0)
+    est = nnqp(Q, g, np.zeros_like(g))
+    return np.where(ok, est, 0.0), ok
 
 
 def _bcast(mask: BoolArray, like: FloatArray) -> BoolArray:
