@@ -61,7 +61,8 @@ def _active_sets(
     empty = problem.energy_radius <= 1e-9 * np.maximum(1.0, problem.u_max)
     at_lo |= empty & (problem.u_min == 0)
     at_hi |= empty & (problem.u_max == 0)
-    g_e = problem.energy_values(u) / np.maximum(1.0, problem.E_res)
+    # Relative to the residual energy itself: a nearly empty battery (1e-4 J) still binds.
+    g_e = problem.energy_values(u) / np.maximum(problem.E_res, 1e-300)
     lam_scale = max(1e-300, float(np.max(np.abs(np.concatenate([lam_e, lam_t, [0.0]])))))
     slack_tol = np.inf if multipliers_only else -tol  # inf: no row is active by slack alone
     # By multiplier: the (relative) multiplier must also dominate the (relative) slack, as
@@ -131,6 +132,11 @@ def _active_set_newton(
         negative_t = point.lam_delay[act_t] < 0
         below = point.u < problem.u_min
         above = point.u > problem.u_max
+        if problem.delay is not None and problem.delay.m:
+            # An output with a delay term cannot rest on a zero bound: the row it leaves
+            # violated joins the active set instead (below).
+            in_rows = np.asarray((problem.delay.coef_csr != 0).sum(axis=0)).ravel() > 0
+            below &= ~(in_rows & (problem.u_min <= 0))
         grad = problem.lagrangian_gradient(point.u, point.lam_energy, point.lam_delay)
         scale = 1e-9 * max(1.0, float(np.max(np.abs(problem.gradient(point.u)))))
         held = problem.energy_radius <= 1e-9 * np.maximum(1.0, problem.u_max)  # no energy
