@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 
+from comparisons.report import publish_markdown
 from wsancvx.builder import build_problem, first_step_problem
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.solvers import make_method
@@ -78,11 +78,7 @@ def main(argv: list[str] | None = None) -> str:
               "CVXPY re-solve: parameter update + Clarabel (the model's set-up and solve "
               "times); Method.solve wall adds the closed-form pre-check and the certificate."]
     text = "\n".join(lines)
-    print(text)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text + "\n")
-    return text
+    return publish_markdown(text, args.out)
 
 
 if __name__ == "__main__":

@@ -27,11 +27,11 @@ import argparse  # noqa: E402  (the thread pins above must precede NumPy)
 import platform  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from baselines.ckf import CentralizedKF  # noqa: E402
+from comparisons.report import publish_markdown  # noqa: E402
 from wsancvx.estimation import Estimator, FederatedKF, information_update, time_update  # noqa: E402
 from wsancvx.faults import SensorFaults  # noqa: E402
 from wsancvx.scenario import (  # noqa: E402
@@ -228,11 +228,7 @@ def main(argv: list[str] | None = None) -> str:
         *rmse_tables(seeds, runs),
     ]
     text = "\n".join(lines) + "\n"
-    print(text)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
-    return text
+    return publish_markdown(text, args.out)
 
 
 if __name__ == "__main__":

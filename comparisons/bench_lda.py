@@ -23,11 +23,11 @@ import platform
 import statistics
 import time
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from comparisons.report import publish_markdown
 from wsancvx.builder import first_step_problem, relax_infeasible_rows
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult
@@ -267,11 +267,7 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--out", default="results/bench_lda.md")
     args = parser.parse_args(argv)
     text = report(args)
-    print(text)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    return text
+    return publish_markdown(text, args.out)
 
 
 if __name__ == "__main__":

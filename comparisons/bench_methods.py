@@ -38,6 +38,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from comparisons.report import publish_markdown  # noqa: E402
 from wsancvx.builder import first_step_problem  # noqa: E402
 from wsancvx.problem import PrimalProblem  # noqa: E402
 from wsancvx.result import SolveResult  # noqa: E402
@@ -275,9 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     specs = installed([MethodSpec.parse(text) for text in (args.methods or DEFAULT_METHODS)])
     rows = run(specs, sizes, repeats)
     report = markdown(rows, slopes(rows), repeats)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(report)
-    print(report)
+    publish_markdown(report, args.output)
     return 0
 
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
+from comparisons.report import publish_markdown
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.simulation import SimulationConfig, simulate
 
@@ -41,11 +41,7 @@ def main(argv: list[str] | None = None) -> str:
             lines.append(f"| {name} | {seed} | {wall:.2f} | {wall / 50:.4f} | {complete} "
                          f"| {result.summary()['J_a']:.4g} |")
     text = "\n".join(lines)
-    print(text)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text + "\n")
-    return text
+    return publish_markdown(text, args.out)
 
 
 if __name__ == "__main__":

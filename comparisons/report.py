@@ -46,6 +46,14 @@ def format_value(value: Any, digits: int = 3) -> str:
         return str(value)
 
 
+def publish_markdown(text: str, path: str | Path) -> str:
+    """Print a benchmark's Markdown report and write it atomically to ``path``."""
+    text = text if text.endswith("\n") else text + "\n"
+    print(text, end="")
+    write_atomic(Path(path), text)
+    return text
+
+
 def markdown_table(frame: Any, digits: int = 3) -> str:
     """A pandas DataFrame as a GitHub Markdown table (no ``tabulate`` needed)."""
     columns = [str(c) for c in frame.columns]

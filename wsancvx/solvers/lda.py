@@ -160,18 +160,10 @@ class LDAMethod(Method):
                    if certified else
                    f"max_outer = {self.settings.max_outer} reached in {pending} of "
                    f"{layout.n_sub} subsystems (gap {gap:.1e}, violation {viol:.1e})")
-        return RawSolution(
-            status=Status.OPTIMAL if certified else Status.ITERATION_LIMIT,
-            u=u,
-            lam_energy=lam_energy,
-            lam_delay=lam_delay,
-            iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
-            messages=ledger.messages,
-            setup_time_s=setup,
-            solve_time_s=solve,
-            message=message,
+        return _from_ledger(
+            Status.OPTIMAL if certified else Status.ITERATION_LIMIT, u, lam_energy, lam_delay,
+            ledger, setup, solve, message,
             extras={
-                "ledger": ledger.to_dict(),
                 "lda_state": state,
                 "subsystems": layout.n_sub,
                 "multi_rows": len(rows),
@@ -252,20 +244,32 @@ class PaperLDAMethod(Method):
             status = Status.OPTIMAL if cert.is_optimal() else Status.OPTIMAL_INACCURATE
             message = (f"printed ε-tests passed (ε = {self.settings.eps}); certificate: gap "
                        f"{cert.gap_bound:.1e}, violation {cert.max_violation:.1e}")
-        return RawSolution(
-            status=status,
-            u=u,
-            lam_energy=lam_energy,
-            lam_delay=lam_delay,
-            iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
-            messages=ledger.messages,
-            setup_time_s=setup,
-            solve_time_s=solve,
-            message=message,
-            extras={"ledger": ledger.to_dict(), "lda_state": _state(problem, lam_delay),
+        return _from_ledger(
+            status, u, lam_energy, lam_delay, ledger, setup, solve, message,
+            extras={"lda_state": _state(problem, lam_delay),
                     "subsystems": layout.n_sub, "delta": self.settings.delta,
                     "eps": self.settings.eps, "layout_built": fresh},
         )
 
 
 __all__ = ["ClassStep", "LDAMethod", "PaperLDAMethod"]
+
+
+def _from_ledger(
+    status: Status,
+    u: FloatArray,
+    lam_energy: FloatArray,
+    lam_delay: FloatArray,
+    ledger: Ledger,
+    setup: float,
+    solve: float,
+    message: str,
+    extras: dict[str, Any],
+) -> RawSolution:
+    """The result of a distributed run: iterations and messages come from its ledger."""
+    return RawSolution(
+        status=status, u=u, lam_energy=lam_energy, lam_delay=lam_delay,
+        iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
+        messages=ledger.messages, setup_time_s=setup, solve_time_s=solve, message=message,
+        extras={"ledger": ledger.to_dict(), **extras},
+    )
