@@ -57,6 +57,11 @@ def _scalar(name: str, value: Any, positive: bool = True) -> float:
     return number
 
 
+#: Up to this many coefficients the delay rows are multiplied densely: per-step evaluations
+#: (certificates, closed loops) are dominated by scipy.sparse's call overhead below it.
+DENSE_ENTRIES = 65_536
+
+
 @dataclass(frozen=True)
 class DelayRows:
     """The delay rows Σ_j coef_ij / u_j² + T_d <= T_th_i.
@@ -92,6 +97,17 @@ class DelayRows:
     def coef_csr(self) -> sparse.csr_matrix:
         """The coefficients as a sparse matrix (their support is the rows' actuators)."""
         return sparse.csr_matrix(self.coef)
+
+    @cached_property
+    def coef_op(self) -> FloatArray | sparse.csr_matrix:
+        """The coefficients for products: dense when small (sparse calls cost ~10 µs each)."""
+        return self.coef if self.coef.size <= DENSE_ENTRIES else self.coef_csr
+
+    @cached_property
+    def coef_op_T(self) -> FloatArray | sparse.csr_matrix:
+        """The transpose of :attr:`coef_op`, for products with multipliers."""
+        op = self.coef_op
+        return op.T if isinstance(op, np.ndarray) else sparse.csr_matrix(op.T)
 
 
 @dataclass(frozen=True)
@@ -269,13 +285,14 @@ class PrimalProblem:
         if self.delay is None:
             return np.zeros(0)
         u = np.asarray(u, dtype=np.float64)
-        with np.errstate(divide="ignore"):
-            inverse_sq = np.where(u > 0, 1.0 / np.maximum(u, 1e-300) ** 2, np.inf)
-        coef = self.delay.coef_csr
-        out = np.asarray(coef @ np.where(np.isfinite(inverse_sq), inverse_sq, 0.0)).ravel()
-        # Any term with coef > 0 at u_j <= 0 is infinite.
-        blocked = np.asarray(coef @ (~np.isfinite(inverse_sq)).astype(float)).ravel() > 0
-        out[blocked] = np.inf
+        positive = u > 0
+        coef = self.delay.coef_op
+        inverse_sq = np.where(positive, 1.0 / np.where(positive, u, 1.0) ** 2, 0.0)
+        out = np.asarray(coef @ inverse_sq).ravel()
+        if not positive.all():
+            # Any term with coef > 0 at u_j <= 0 is infinite.
+            blocked = np.asarray(coef @ (~positive).astype(float)).ravel() > 0
+            out[blocked] = np.inf
         return out
 
     def delay_jacobian(self, u: ArrayLike) -> sparse.csr_matrix:
@@ -327,7 +344,11 @@ class PrimalProblem:
         u = np.asarray(u, dtype=np.float64)
         grad = self.gradient(u) + 2.0 * self.energy_weight * np.asarray(lam_energy) * u
         if self.delay is not None and self.delay.m:
-            grad = grad + self.delay_jacobian(u).T @ np.asarray(lam_delay, dtype=np.float64)
+            # ∂g_T/∂u' λ = -2 (coef' λ)_j / u_j³, without forming the Jacobian
+            weights = np.asarray(self.delay.coef_op_T @ np.asarray(lam_delay, np.float64))
+            moving = weights.ravel() != 0
+            grad = grad.copy()
+            grad[moving] -= 2.0 * weights.ravel()[moving] / u[moving] ** 3
         return np.asarray(grad)
 
     # ----------------------------------------------------------- feasibility

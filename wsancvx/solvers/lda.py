@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from wsancvx.distributed.channel import Channel
 from wsancvx.distributed.dual import ClassStep, Engine, Settings
+from wsancvx.distributed.kernel import run_compiled
 from wsancvx.distributed.layout import Layout, LayoutCache
 from wsancvx.distributed.ledger import Ledger
 from wsancvx.distributed.paper import PaperEngine, PaperSettings
@@ -37,6 +38,9 @@ from wsancvx.solvers.base import Method, RawSolution
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+#: Implementations of the ``lda`` engine (see :class:`LDAMethod`).
+ENGINES = ("compiled", "numpy")
 
 
 def _ledger(layout: Layout, steps: list[Any], n_a: int) -> Ledger:
@@ -107,6 +111,10 @@ class LDAMethod(Method):
         Initial Levenberg–Marquardt regularisation of the dual Newton step.
     warm
         Whether to warm-start from ``warm_start`` (outputs and, by POI, multipliers).
+    engine
+        ``"compiled"`` (default): the Numba kernel of :mod:`wsancvx.distributed.kernel`, one
+        subsystem at a time, on lossless links; ``"numpy"``: the batched NumPy engine of
+        :mod:`wsancvx.distributed.dual` (always used on lossy links). Same algorithm.
     """
 
     name = "lda"
@@ -114,10 +122,14 @@ class LDAMethod(Method):
 
     def __init__(self, loss: float = 0.0, seed: int | None = 0, tol_gap: float = 1e-9,
                  tol_violation: float = 1e-9, tol_inner: float = 1e-12, max_outer: int = 100,
-                 max_inner: int = 300, rho0: float = 1e-2, warm: bool = True) -> None:
+                 max_inner: int = 300, rho0: float = 1e-2, warm: bool = True,
+                 engine: str = "compiled") -> None:
         super().__init__(loss=loss, seed=seed, tol_gap=tol_gap, tol_violation=tol_violation,
                          tol_inner=tol_inner, max_outer=max_outer, max_inner=max_inner,
-                         rho0=rho0, warm=warm)
+                         rho0=rho0, warm=warm, engine=engine)
+        if engine not in ENGINES:
+            raise ConfigError("engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
+        self.compiled = engine == "compiled"
         try:
             self.channel = Channel(loss, seed)
         except ValueError as exc:
@@ -141,7 +153,10 @@ class LDAMethod(Method):
         if fresh:
             engine.count_setup()
         setup = time.perf_counter() - start
-        engine.run()
+        if self.compiled and self.channel.lossless:
+            run_compiled(steps, self.settings)
+        else:
+            engine.run()
         u = gather_u(layout, steps, problem.n_a)
         lam_delay = np.zeros(problem.m_delay)
         if problem.delay is not None and problem.delay.m:

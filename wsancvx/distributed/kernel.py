@@ -1,0 +1,450 @@
+"""The ``lda`` engine on lossless links, compiled: one subsystem at a time, one call per class.
+
+The same algorithm as :class:`wsancvx.distributed.dual.Engine` (see that module for the
+mathematics), written as loops over the actuators of one subsystem and compiled with Numba,
+so that a control step costs microseconds instead of the ~2 ms of array-call overhead the
+batched NumPy engine pays at the paper's size (16 subsystems of <= 4 actuators). Each
+subsystem runs to its own stop, exactly as in the batched engine, where a finished subsystem
+only waits for the others. The NumPy engine remains the reference (and the only engine for
+lossy links); ``tests/test_lda_kernel.py`` checks that the two agree on outputs,
+multipliers, iteration counts and every ledger counter.
+
+Ledger counters are incremented where the messages are sent, per actuator, in one int64
+array per subsystem slot with columns ``COUNTERS``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from wsancvx.distributed.dual import (
+    BREAK_OVERSHOOT,
+    BUNDLE_FIXED_FLOATS,
+    RATIO_CAP,
+    ClassStep,
+    Settings,
+)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: Columns of the counter array: (phase, counter) in this order.
+COUNTERS = tuple((phase, store) for phase in ("inner", "outer")
+                 for store in ("sent_msg", "sent_flt", "recv_msg", "recv_flt"))
+_IN, _OUT = 0, 4  # first column of each phase
+
+
+@njit(cache=True)
+def _argmin(a: float, beta: float, mu: float, lo: float, hi: float, start: float,
+            steps: int) -> float:
+    """Newton steps on a v² + β v + μ / v² over [lo, hi] (``dual.local_argmin``, one entry)."""
+    x = min(max(start, lo), hi)
+    safe = max(x, lo) if mu > 0 else 1.0
+    for _ in range(steps):
+        inv3 = 1.0 / (safe * safe * safe)
+        deriv = 2.0 * a * x + beta - 2.0 * mu * inv3
+        curv = 2.0 * a + 6.0 * mu * inv3 / safe
+        x = min(max(x - deriv / curv, lo), hi)
+        safe = x if mu > 0 else 1.0
+    return x
+
+
+@njit(cache=True)
+def _inner(P: FloatArray, D: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray,
+           C: FloatArray, lam: FloatArray, u: FloatArray, tol: float, max_inner: int,
+           steps: int, cnt: IntArray) -> int:
+    """The inner layer: rounds of exact local minimisation until no output moves (u in place)."""
+    k, m = u.shape[0], lam.shape[0]
+    mu = np.zeros(k)
+    for j in range(k):
+        for r in range(m):
+            mu[j] += lam[r] * C[r, j]
+    new = np.empty(k)
+    rounds = 0
+    for _ in range(max_inner):
+        change, scale = 0.0, 1.0
+        for j in range(k):
+            pu = 0.0
+            for i in range(k):
+                pu += P[j, i] * u[i]
+            beta = 2.0 * (q[j] + pu) - 2.0 * D[j] * u[j]
+            new[j] = _argmin(D[j], beta, mu[j], lo[j], hi[j], u[j], steps)
+            change = max(change, abs(new[j] - u[j]))
+            scale = max(scale, abs(new[j]))
+        u[:] = new
+        rounds += 1
+        for j in range(k):  # each actuator sends its output to its k - 1 peers
+            for c in range(4):
+                cnt[j, _IN + c] += k - 1
+        if not change > tol * scale:
+            break
+    return rounds
+
+
+@njit(cache=True)
+def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: FloatArray,
+              C: FloatArray, lam: FloatArray, u: FloatArray, in_row: NDArray[np.bool_],
+              terms: FloatArray, grad: FloatArray, curv: FloatArray, status: FloatArray,
+              g: FloatArray) -> tuple[float, float, float, float]:
+    """The members' bundles (into the arrays) and the head's sums J, R, gap, violation."""
+    k, m = u.shape[0], lam.shape[0]
+    J, R = cc, cc
+    for j in range(k):
+        us = u[j] if in_row[j] else 1.0
+        inv2 = 1.0 / (us * us)
+        mu, lam_terms = 0.0, 0.0
+        for r in range(m):
+            terms[r, j] = C[r, j] * inv2
+            mu += lam[r] * C[r, j]
+            lam_terms += lam[r] * terms[r, j]
+        pu = 0.0
+        for i in range(k):
+            pu += P[j, i] * u[i]
+        grad[j] = 2.0 * (pu + q[j]) - 2.0 * mu * inv2 / us
+        curv[j] = 2.0 * P[j, j] + 6.0 * mu * inv2 * inv2
+        width = max(1.0, abs(hi[j] - lo[j]))
+        if u[j] >= hi[j] - 1e-12 * width and grad[j] < 0:
+            status[j] = 1.0
+        elif u[j] <= lo[j] + 1e-12 * width and grad[j] > 0:
+            status[j] = -1.0
+        else:
+            status[j] = 0.0
+        j_share = u[j] * pu + 2.0 * q[j] * u[j]
+        fw = max(grad[j] * (u[j] - lo[j]), grad[j] * (u[j] - hi[j]))
+        J += j_share
+        R += j_share + lam_terms - fw
+    viol = 0.0
+    for r in range(m):
+        total = 0.0
+        for j in range(k):
+            total += terms[r, j]
+        g[r] = total - 1.0
+        R -= lam[r]
+        viol = max(viol, g[r])
+    return J, R, (J - R) / max(1.0, J), viol
+
+
+@njit(cache=True)
+def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatArray:
+    """max g'd - ½ d'Qd subject to d >= lb, by active sets (``dual.nnqp``, one subsystem)."""
+    m = g.shape[0]
+    d = lb.copy()
+    if m == 0:
+        return d
+    bound = (lb >= 0) & (g <= 0)
+    tiny = 1e-13 * max(1.0, np.max(np.abs(g)))
+    for _ in range(max_iter):
+        Qt = np.eye(m)
+        rhs = lb.copy()
+        for i in range(m):
+            if bound[i]:
+                continue
+            rhs[i] = g[i]
+            for c in range(m):
+                if bound[c]:
+                    rhs[i] -= Q[i, c] * lb[c]
+                else:
+                    Qt[i, c] = Q[i, c]
+        d = np.linalg.solve(Qt, rhs)
+        below = ~bound & (d < lb - tiny)
+        if np.any(below):
+            bound |= below
+            continue
+        release = bound & ((g - Q @ d) > tiny)
+        if not np.any(release):
+            break
+        bound &= ~release
+    return np.maximum(d, lb)
+
+
+@njit(cache=True)
+def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
+           grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
+           reg: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The head's dual Newton model on the piece where ``free`` outputs move (``dual_step``)."""
+    m, k = terms.shape
+    idx = np.flatnonzero(free)
+    f = idx.shape[0]
+    M = np.zeros((m, m))
+    offset = np.zeros(m)
+    if f:
+        H = np.empty((f, f))
+        rhs = np.empty((f, m + 1))
+        for a in range(f):
+            for b in range(f):
+                H[a, b] = 2.0 * P[idx[a], idx[b]]
+            H[a, a] = curv[idx[a]]
+            for r in range(m):
+                rhs[a, r] = jac[r, idx[a]]
+            rhs[a, m] = grad[idx[a]]
+        X = np.linalg.solve(H, rhs)
+        for r in range(m):
+            for a in range(f):
+                for c in range(m + 1):
+                    if c < m:
+                        M[r, c] += jac[r, idx[a]] * X[a, c]
+                    else:
+                        offset[r] += jac[r, idx[a]] * X[a, c]
+    rhs_d = np.empty(m)
+    for r in range(m):
+        V, T = 0.0, 1.0
+        for j in range(k):
+            if free[j]:
+                V += terms[r, j]
+            else:
+                T -= terms[r, j]
+        if V > 0 and T > 0:
+            ratio = min(V / T, RATIO_CAP)
+            rhs_d[r] = V * (ratio * ratio - 1.0) * 0.5 - offset[r]
+        else:
+            rhs_d[r] = g[r] - offset[r]
+    return M, _nnqp(M + np.diag(reg), rhs_d, -lam, 2 * m + 3)
+
+
+@njit(cache=True)
+def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
+              in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
+              status: FloatArray, g: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Multipliers of violated rows at λ = 0 (``dual.entering_estimate``, one subsystem)."""
+    m, k = C.shape
+    ok = np.zeros(m, dtype=np.bool_)
+    est = np.zeros(m)
+    if not np.any((lam <= 0) & (g > 0)):
+        return est, ok
+    movable = status != 1
+    scale_r = np.ones(m)
+    for r in range(m):
+        V, T = 0.0, 1.0
+        for j in range(k):
+            if movable[j]:
+                V += terms[r, j]
+            else:
+                T -= terms[r, j]
+        ok[r] = lam[r] <= 0 and g[r] > 0 and V > 0 and T > 0
+        if ok[r]:
+            scale_r[r] = np.sqrt(V / T)
+    us = np.where(in_row, u, 1.0)
+    u_new = us.copy()
+    eq = np.zeros(k, dtype=np.bool_)
+    for j in range(k):
+        scale = 1.0
+        for r in range(m):
+            if C[r, j] > 0 and ok[r]:
+                scale = max(scale, scale_r[r])
+                eq[j] = movable[j]
+        if not movable[j]:
+            scale = 1.0
+        u_new[j] = max(min(us[j] * scale, hi[j] if in_row[j] else us[j]), 1e-300)
+    shift = np.where(in_row, u_new - us, 0.0)
+    a = np.empty((m, k))
+    rhs = np.zeros(k)
+    for j in range(k):
+        mu = 0.0
+        for r in range(m):
+            mu += lam[r] * C[r, j]
+            a[r, j] = 2.0 * C[r, j] / (u_new[j] * u_new[j] * u_new[j])
+        if eq[j]:
+            dJ = grad[j] + 2.0 * mu / (us[j] * us[j] * us[j]) + 2.0 * (P[j] @ shift)
+            for r in range(m):
+                if not ok[r]:
+                    dJ -= lam[r] * a[r, j]
+            rhs[j] = dJ
+    aw = np.zeros((m, k))
+    for r in range(m):
+        if ok[r]:
+            for j in range(k):
+                if eq[j]:
+                    aw[r, j] = a[r, j]
+    Q = np.zeros((m, m))
+    for r in range(m):
+        for c in range(m):
+            for j in range(k):
+                Q[r, c] += aw[r, j] * aw[c, j]
+    gq = np.where(ok, aw @ rhs, 0.0)
+    ridge = 1e-12 * max(0.0, np.max(np.diag(Q))) + 1e-300
+    for r in range(m):
+        Q[r, r] += ridge if ok[r] else 1.0
+    est = _nnqp(Q, gq, np.zeros(m), 2 * m + 3)
+    return np.where(ok, est, 0.0), ok
+
+
+@njit(cache=True)
+def _rate(jac: FloatArray, d: FloatArray) -> FloatArray:
+    """How fast each output's Lagrangian gradient moves along the multiplier step (jac' d)."""
+    m, k = jac.shape
+    rate = np.zeros(k)
+    for j in range(k):
+        for r in range(m):
+            rate[j] += jac[r, j] * d[r]
+    return rate
+
+
+@njit(cache=True)
+def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
+               in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
+               curv: FloatArray, status: FloatArray, g: FloatArray, rho: float,
+               extend: bool) -> FloatArray:
+    """The head's proposal for the next multipliers (``Engine.dual_step``, one subsystem)."""
+    m, k = C.shape
+    us = np.where(in_row, u, 1.0)
+    jac = np.zeros((m, k))
+    dreg = np.zeros(m)
+    for r in range(m):
+        for j in range(k):
+            if C[r, j] > 0:
+                jac[r, j] = -2.0 * terms[r, j] / us[j]
+            dreg[r] += jac[r, j] * jac[r, j] / curv[j]
+        dreg[r] = max(dreg[r], 1e-300)
+    reg = rho * dreg
+    free = status == 0
+    pinned = ~free
+    M, d = _model(P, terms, jac, curv, grad, g, lam, free, reg)
+    rate = _rate(jac, d)
+    release = pinned & (((status == -1) & (grad + rate < 0)) |
+                        ((status == 1) & (grad + rate > 0)))
+    if np.any(release):
+        M, d = _model(P, terms, jac, curv, grad, g, lam, free | release, reg)
+        rate = _rate(jac, d)
+    gd = g @ d
+    dMd = d @ (M @ d)
+    flat = dMd < 1e-3 * rho * np.sum(dreg * d * d)
+    t_model = gd / dMd if dMd > 0 else np.inf
+    t_proj = np.inf
+    for r in range(m):
+        if d[r] < 0:
+            t_proj = min(t_proj, lam[r] / -d[r])
+    t_break = np.inf
+    for j in range(k):
+        if (status[j] == 1 and rate[j] > 0) or (status[j] == -1 and rate[j] < 0):
+            t_break = min(t_break, -grad[j] / rate[j])
+    t_break *= 1.0 + BREAK_OVERSHOOT
+    t = 1.0
+    if extend and flat and t_break > 0 and gd > 0:
+        t = min(max(min(t_model, t_break, t_proj), 0.0), 1e8)
+    new = np.maximum(lam + t * d, 0.0)
+    est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g)
+    if extend:
+        new = np.where(entering, np.maximum(new, est), new)
+    return new
+
+
+@njit(cache=True)
+def _to_head(rpa: IntArray, cnt: IntArray) -> None:
+    """Each non-head member sends its bundle to the head (slot 0)."""
+    for j in range(1, rpa.shape[0]):
+        floats = rpa[j] + BUNDLE_FIXED_FLOATS
+        cnt[j, _OUT] += 1
+        cnt[j, _OUT + 1] += floats
+        cnt[0, _OUT + 2] += 1
+        cnt[0, _OUT + 3] += floats
+
+
+@njit(cache=True)
+def _reply(rpa: IntArray, cnt: IntArray, active: bool) -> None:
+    """The head answers each member: its rows' multipliers, or a stop notice (no floats)."""
+    for j in range(1, rpa.shape[0]):
+        floats = rpa[j] if active else 0
+        cnt[0, _OUT] += 1
+        cnt[0, _OUT + 1] += floats
+        cnt[j, _OUT + 2] += 1
+        cnt[j, _OUT + 3] += floats
+
+
+@njit(cache=True)
+def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: FloatArray,
+               hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
+               settings: FloatArray, cnt: IntArray) -> tuple[int, int, bool, float, float]:
+    """Both layers on one subsystem until it is certified or capped (lam, u in place)."""
+    tol_gap, tol_viol, tol_inner = settings[0], settings[1], settings[2]
+    max_outer, max_inner, rho, steps = int(settings[3]), int(settings[4]), settings[5], \
+        int(settings[6])
+    m, k = C.shape
+    in_row = np.zeros(k, dtype=np.bool_)
+    rpa = np.zeros(k, dtype=np.int64)  # rows per actuator: row terms in its bundle
+    for j in range(k):
+        for r in range(m):
+            if C[r, j] > 0:
+                in_row[j] = True
+                rpa[j] += 1
+    terms, grad, curv = np.zeros((m, k)), np.zeros(k), np.zeros(k)
+    status, g = np.zeros(k), np.zeros(m)
+    inner = _inner(P, D, q, lo, hi, C, lam, u, tol_inner, max_inner, steps, cnt)
+    outer = 1
+    J, R, gap, viol = _evaluate(P, q, cc, lo, hi, C, lam, u, in_row, terms, grad, curv,
+                                status, g)
+    _to_head(rpa, cnt)
+    done = gap <= tol_gap and viol <= tol_viol
+    extend = True
+    trial_terms, trial_grad, trial_curv = np.zeros((m, k)), np.zeros(k), np.zeros(k)
+    trial_status, trial_g = np.zeros(k), np.zeros(m)
+    while not done and outer < max_outer:
+        proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g, rho,
+                              extend)
+        _reply(rpa, cnt, True)
+        u_t = u.copy()
+        inner += _inner(P, D, q, lo, hi, C, proposal, u_t, tol_inner, max_inner, steps, cnt)
+        outer += 1
+        J_t, R_t, gap_t, viol_t = _evaluate(P, q, cc, lo, hi, C, proposal, u_t, in_row,
+                                            trial_terms, trial_grad, trial_curv,
+                                            trial_status, trial_g)
+        _to_head(rpa, cnt)
+        extend = R_t >= R - 1e-12 * (1.0 + abs(R))  # the dual bound did not decrease
+        if extend:
+            rho = max(rho * 0.1, 1e-12)
+            lam[:] = proposal
+            u[:] = u_t
+            terms[:], grad[:], curv[:] = trial_terms, trial_grad, trial_curv
+            status[:], g[:] = trial_status, trial_g
+            J, R, gap, viol = J_t, R_t, gap_t, viol_t
+            done = gap <= tol_gap and viol <= tol_viol
+        else:
+            rho *= 10.0
+    _reply(rpa, cnt, False)  # the stop notice
+    return outer, inner, done, gap, viol
+
+
+@njit(cache=True)
+def run_class(P: FloatArray, D: FloatArray, q: FloatArray, cc: FloatArray, lo: FloatArray,
+              hi: FloatArray, C: FloatArray, n_rows: IntArray, lam: FloatArray,
+              u: FloatArray, size: IntArray, settings: FloatArray, counters: IntArray,
+              outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
+              viol: FloatArray) -> None:
+    """Every subsystem of a size class; results and counters written into the arrays.
+
+    ``counters`` is (S, n, 8) with columns :data:`COUNTERS`; ``settings`` holds tol_gap,
+    tol_violation, tol_inner, max_outer, max_inner, rho0 and the Newton steps per round.
+    """
+    for s in range(u.shape[0]):
+        k, m = size[s], n_rows[s]
+        lam_s = lam[s, :m].copy()
+        u_s = u[s, :k].copy()
+        cnt = np.zeros((k, 8), dtype=np.int64)
+        result = _subsystem(np.ascontiguousarray(P[s, :k, :k]), D[s, :k].copy(),
+                            q[s, :k].copy(), cc[s], lo[s, :k].copy(), hi[s, :k].copy(),
+                            np.ascontiguousarray(C[s, :m, :k]), lam_s, u_s, settings, cnt)
+        outer[s], inner[s], done[s], gap[s], viol[s] = result
+        lam[s, :m] = lam_s
+        u[s, :k] = u_s
+        counters[s, :k] += cnt
+
+
+def settings_vector(settings: Settings) -> FloatArray:
+    """The settings as the float vector :func:`run_class` reads."""
+    return np.array([settings.tol_gap, settings.tol_violation, settings.tol_inner,
+                     settings.max_outer, settings.max_inner, settings.rho0,
+                     settings.newton_steps], dtype=np.float64)
+
+
+def run_compiled(steps: list[ClassStep], settings: Settings) -> None:
+    """Run every size class of one control step on lossless links (state written into steps)."""
+    vector = settings_vector(settings)
+    for step in steps:
+        cls = step.cls
+        counters = np.zeros(cls.real.shape + (len(COUNTERS),), dtype=np.int64)
+        run_class(cls.P, cls.D, step.q, step.cc, step.lo, step.hi, step.C,
+                  step.rmask.sum(axis=1), step.lam, step.u, cls.size, vector, counters,
+                  step.outer, step.inner, step.done, step.gap, step.viol)
+        for c, (phase, store) in enumerate(COUNTERS):
+            getattr(step, store)[phase] += counters[:, :, c]
