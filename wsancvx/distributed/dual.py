@@ -21,7 +21,8 @@ used in normalised form ĝ_r(u) = Σ_j ĉ_rj / u_j² - 1 with ĉ_rj = coef_rj / 
   gradient ĝ and the dual Hessian -J_F H_FF⁻¹ J_F' of the current piece, and takes a
   Levenberg–Marquardt-regularised projected Newton step on λ >= 0 (a bound-constrained QP of
   the size of the subsystem's rows), accepted when the dual bound does not decrease
-  (trust-region update of the regularisation). When the model is flat (bound-pinned outputs)
+  (trust-region update of the regularisation: ×10 on a rejection, ×0.1 on an acceptance
+  that does not follow a rejection). When the model is flat (bound-pinned outputs)
   the step is extended to the first breakpoint where a pinned output is released.
 * **Stopping rule**: the head certifies its subsystem from the shares:
   relative violation max_r ĝ_r and relative gap (J_i - R_i) / max(1, J_i), where
@@ -410,7 +411,8 @@ class Engine:
             noise = 1e-12 * (1.0 + np.abs(h["R"]))
             accept = active & (h_t["R"] >= h["R"] - noise)
             reject = active & ~accept
-            rho = np.where(accept, np.maximum(rho * 0.1, 1e-12),
+            # after a rejection keep the regularisation that worked (no reject-accept cycle)
+            rho = np.where(accept & extend, np.maximum(rho * 0.1, 1e-12),
                            np.where(reject, rho * 10.0, rho))
             extend = ~reject
             step.lam = np.where(reject[:, None], old_lam, step.lam)

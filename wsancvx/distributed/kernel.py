@@ -87,8 +87,8 @@ def _inner(P: FloatArray, D: FloatArray, q: FloatArray, lo: FloatArray, hi: Floa
 def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: FloatArray,
               C: FloatArray, lam: FloatArray, u: FloatArray, in_row: NDArray[np.bool_],
               terms: FloatArray, grad: FloatArray, curv: FloatArray, status: FloatArray,
-              g: FloatArray) -> tuple[float, float, float, float]:
-    """The members' bundles (into the arrays) and the head's sums J, R, gap, violation."""
+              g: FloatArray) -> tuple[float, float, float]:
+    """The members' bundles (into the arrays) and the head's dual bound R, gap, violation."""
     k, m = u.shape[0], lam.shape[0]
     J, R = cc, cc
     for j in range(k):
@@ -123,7 +123,7 @@ def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: Float
         g[r] = total - 1.0
         R -= lam[r]
         viol = max(viol, g[r])
-    return J, R, (J - R) / max(1.0, J), viol
+    return R, (J - R) / max(1.0, J), viol
 
 
 @njit(cache=True)
@@ -147,7 +147,7 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatA
                     rhs[i] -= Q[i, c] * lb[c]
                 else:
                     Qt[i, c] = Q[i, c]
-        d = np.linalg.solve(Qt, rhs)
+        d = np.asarray(np.linalg.solve(Qt, rhs), dtype=np.float64)
         below = ~bound & (d < lb - tiny)
         if np.any(below):
             bound |= below
@@ -307,8 +307,8 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     if np.any(release):
         M, d = _model(P, terms, jac, curv, grad, g, lam, free | release, reg)
         rate = _rate(jac, d)
-    gd = g @ d
-    dMd = d @ (M @ d)
+    gd = float(g @ d)
+    dMd = float(d @ (M @ d))
     flat = dMd < 1e-3 * rho * np.sum(dreg * d * d)
     t_model = gd / dMd if dMd > 0 else np.inf
     t_proj = np.inf
@@ -372,7 +372,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     status, g = np.zeros(k), np.zeros(m)
     inner = _inner(P, D, q, lo, hi, C, lam, u, tol_inner, max_inner, steps, cnt)
     outer = 1
-    J, R, gap, viol = _evaluate(P, q, cc, lo, hi, C, lam, u, in_row, terms, grad, curv,
+    R, gap, viol = _evaluate(P, q, cc, lo, hi, C, lam, u, in_row, terms, grad, curv,
                                 status, g)
     _to_head(rpa, cnt)
     done = gap <= tol_gap and viol <= tol_viol
@@ -386,21 +386,25 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
         u_t = u.copy()
         inner += _inner(P, D, q, lo, hi, C, proposal, u_t, tol_inner, max_inner, steps, cnt)
         outer += 1
-        J_t, R_t, gap_t, viol_t = _evaluate(P, q, cc, lo, hi, C, proposal, u_t, in_row,
-                                            trial_terms, trial_grad, trial_curv,
-                                            trial_status, trial_g)
+        R_t, gap_t, viol_t = _evaluate(P, q, cc, lo, hi, C, proposal, u_t, in_row,
+                                       trial_terms, trial_grad, trial_curv, trial_status,
+                                       trial_g)
         _to_head(rpa, cnt)
-        extend = R_t >= R - 1e-12 * (1.0 + abs(R))  # the dual bound did not decrease
-        if extend:
-            rho = max(rho * 0.1, 1e-12)
+        accepted = R_t >= R - 1e-12 * (1.0 + abs(R))  # the dual bound did not decrease
+        if accepted:
+            # after a rejection keep the regularisation that worked (no reject-accept cycle)
+            if extend:
+                rho = max(rho * 0.1, 1e-12)
+            extend = True
             lam[:] = proposal
             u[:] = u_t
             terms[:], grad[:], curv[:] = trial_terms, trial_grad, trial_curv
             status[:], g[:] = trial_status, trial_g
-            J, R, gap, viol = J_t, R_t, gap_t, viol_t
+            R, gap, viol = R_t, gap_t, viol_t
             done = gap <= tol_gap and viol <= tol_viol
         else:
             rho *= 10.0
+            extend = False
     _reply(rpa, cnt, False)  # the stop notice
     return outer, inner, done, gap, viol
 
@@ -442,7 +446,7 @@ def run_compiled(steps: list[ClassStep], settings: Settings) -> None:
     vector = settings_vector(settings)
     for step in steps:
         cls = step.cls
-        counters = np.zeros(cls.real.shape + (len(COUNTERS),), dtype=np.int64)
+        counters = np.zeros((*cls.real.shape, len(COUNTERS)), dtype=np.int64)
         run_class(cls.P, cls.D, step.q, step.cc, step.lo, step.hi, step.C,
                   step.rmask.sum(axis=1), step.lam, step.u, cls.size, vector, counters,
                   step.outer, step.inner, step.done, step.gap, step.viol)
