@@ -9,7 +9,8 @@ the same machine, with both methods solving the same instances (interleaved step
    once), and ``lda`` cold (a fresh instance per step) beside them. Ratios are of medians.
 2. **Network size** (scaled-N presets, bounded subsystem sizes): per-step time and time per
    actuator of warm ``lda`` and of the Clarabel re-solve.
-3. **Iterations** along 50-step loops: outer (n_λ) and inner (n_u) per step.
+3. **Iterations** along 50-step loops: outer (n_λ) and inner (n_u) per step; and the
+   distribution of n_λ over a sweep of closed loops (seeds × deployments × event patterns).
 4. **Lossy links**: p = 0, 0.1, 0.3 on first steps and along a warm-started loop.
 5. **The printed algorithm** (``lda-paper``) on first steps.
 
@@ -62,21 +63,25 @@ def closed_loop(seed: int, steps: int) -> dict[str, Any]:
     """Section 1: one loop at n_a = 30, both methods on every step."""
     problems = _sequence("paper", seed, steps)
     clarabel, lda = make_method("clarabel"), make_method("lda")
-    t_c, t_w, t_cold, gaps, viol, cert, ref_ok = [], [], [], [], [], [], []
-    previous = None
+    lda_numpy = make_method("lda", engine="numpy")
+    t_c, t_w, t_np, t_cold, gaps, viol, cert, ref_ok = [], [], [], [], [], [], [], []
+    previous = previous_np = None
     for problem in problems:
         ref, tc = _timed(clarabel, problem)
         res, tw = _timed(lda, problem, previous)
+        previous_np, tnp = _timed(lda_numpy, problem, previous_np)
         _, tcold = _timed(make_method("lda"), problem)
         previous = res
         t_c.append(tc)
         t_w.append(tw)
+        t_np.append(tnp)
         t_cold.append(tcold)
         gaps.append(_gap(res, ref))
         viol.append(res.max_violation or 0.0)
         cert.append(res.certificate.gap_bound if res.certificate else float("inf"))
         ref_ok.append(ref.certificate is not None and ref.certificate.is_optimal())
-    return {"t_clarabel": t_c, "t_warm": t_w, "t_cold": t_cold, "gap": gaps, "viol": viol,
+    return {"t_clarabel": t_c, "t_warm": t_w, "t_numpy": t_np, "t_cold": t_cold, "gap": gaps,
+            "viol": viol,
             "cert": cert, "ref_ok": ref_ok}
 
 
@@ -126,6 +131,33 @@ def iterations(seeds: list[int], steps: int) -> dict[int, dict[str, list[int]]]:
             inner.append(previous.iterations["inner"])
         out[seed] = {"outer": outer, "inner": inner}
     return out
+
+
+def sweep(seeds: list[int], steps: int) -> dict[str, Any]:
+    """Section 3b: outer iterations of warm steps over many closed loops (FKF, all patterns)."""
+    from wsancvx.estimation import EstimationError
+    from wsancvx.simulation import SimulationConfig, simulate
+
+    later: Counter[int] = Counter()
+    first: Counter[int] = Counter()
+    over, failed, loops = [], [], 0
+    for seed in seeds:
+        for deployment in ("uniform", "covered"):
+            scenario = build_scenario(preset("paper", deployment=deployment), seed)
+            for events in ("parallel", "sequential", "sequential-late"):
+                try:
+                    run = simulate(scenario, SimulationConfig(steps=steps, controller="lda",
+                                                              events=events))
+                except EstimationError:  # the FKF, not the controller (unstable A)
+                    failed.append(f"{seed}/{deployment}/{events}")
+                    continue
+                loops += 1
+                outer = [row["iterations_outer"] for row in run.records]
+                first[outer[0]] += 1
+                later.update(outer[1:])
+                over += [f"{seed}/{deployment}/{events} k={k + 1}: {o}"
+                         for k, o in enumerate(outer) if k and o > 8]
+    return {"loops": loops, "later": later, "first": first, "over": over, "failed": failed}
 
 
 def lossy(seeds: list[int], steps: int) -> list[dict[str, Any]]:
@@ -201,14 +233,19 @@ def report(args: argparse.Namespace) -> str:
              "`Method.solve()` (both include the certificate), medians over warm steps "
              "(k >= 2).", ""]
     loop = closed_loop(0, steps)
-    tc, tw, tcold = (np.array(loop[k]) for k in ("t_clarabel", "t_warm", "t_cold"))
+    tc, tw, tnp, tcold = (np.array(loop[k])
+                          for k in ("t_clarabel", "t_warm", "t_numpy", "t_cold"))
     lines += ["## 1. Closed loop at n_a = 30 (paper preset, seed 0)", "",
-              "| | Clarabel DPP re-solve | lda warm | lda cold |", "| --- | --- | --- | --- |",
-              f"| step 1 (ms) | {1e3 * tc[0]:.2f} | {1e3 * tw[0]:.2f} | {1e3 * tcold[0]:.2f} |",
+              "| | Clarabel DPP re-solve | lda warm | lda warm, NumPy engine | lda cold |",
+              "| --- | --- | --- | --- | --- |",
+              f"| step 1 (ms) | {1e3 * tc[0]:.2f} | {1e3 * tw[0]:.2f} | {1e3 * tnp[0]:.2f} | "
+              f"{1e3 * tcold[0]:.2f} |",
               f"| median k >= 2 (ms) | {1e3 * np.median(tc[1:]):.2f} | "
-              f"{1e3 * np.median(tw[1:]):.2f} | {1e3 * np.median(tcold[1:]):.2f} |",
+              f"{1e3 * np.median(tw[1:]):.2f} | {1e3 * np.median(tnp[1:]):.2f} | "
+              f"{1e3 * np.median(tcold[1:]):.2f} |",
               f"| ratio Clarabel / lda (median of per-step ratios) | 1 | "
-              f"{np.median(tc[1:] / tw[1:]):.1f}x | {np.median(tc[1:] / tcold[1:]):.1f}x |",
+              f"{np.median(tc[1:] / tw[1:]):.1f}x | {np.median(tc[1:] / tnp[1:]):.1f}x | "
+              f"{np.median(tc[1:] / tcold[1:]):.1f}x |",
               "", f"Steps: {len(tc)}. lda: largest violation {max(loop['viol']):.1e}, largest "
               f"certified gap bound {max(loop['cert']):.1e}. Clarabel certified (violation and "
               f"gap bound <= 1e-6) on {sum(loop['ref_ok'])} steps; there the largest |relative "
@@ -235,6 +272,21 @@ def report(args: argparse.Namespace) -> str:
         lines.append(f"| {seed} | {outer[0]} | {max(outer[1:])} | "
                      f"{sum(o > 8 for o in outer[1:])} | {_hist(outer[1:])} | "
                      f"{inner[0] / outer[0]:.1f} | {statistics.median(inner)} |")
+    n_seeds = 5 if args.quick else 20
+    broad = sweep(list(range(n_seeds)), steps)
+    warm_steps = sum(broad["later"].values())
+    within = sum(v for k, v in broad["later"].items() if k <= 8)
+    lines += ["", f"## 3b. Outer iterations over {broad['loops']} closed loops", "",
+              f"Seeds 0-{n_seeds - 1} × deployments uniform, covered × event patterns parallel,"
+              f" sequential, sequential-late; {steps} steps each, FKF estimates, lda in the "
+              "loop.", "",
+              f"- warm steps (k >= 2): {warm_steps}; with n_λ <= 8: {within} "
+              f"({100 * within / max(1, warm_steps):.2f} %)",
+              f"- n_λ histogram, k >= 2: {_hist(list(broad['later'].elements()))}",
+              f"- n_λ histogram, step 1 (cold): {_hist(list(broad['first'].elements()))}",
+              f"- steps with n_λ > 8: {'; '.join(broad['over']) or 'none'}",
+              f"- loops stopped by the estimator (FKF covariance lost positive definiteness):"
+              f" {', '.join(broad['failed']) or 'none'}"]
     lines += ["", "## 4. Lossy links", "",
               "First steps of seeds 0-4 and a warm-started loop (seed 0); inner messages are "
               "lost with probability p and the receiver keeps the last value; outer bundles "
@@ -262,7 +314,7 @@ def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="12-step loops, sizes up to 300, fewer seeds")
-    parser.add_argument("--clarabel-max", type=int, default=1000,
+    parser.add_argument("--clarabel-max", type=int, default=3000,
                         help="largest n_a at which Clarabel is also timed")
     parser.add_argument("--out", default="results/bench_lda.md")
     args = parser.parse_args(argv)

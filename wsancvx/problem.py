@@ -62,6 +62,27 @@ def _scalar(name: str, value: Any, positive: bool = True) -> float:
 DENSE_ENTRIES = 65_536
 
 
+_SPARSE_MEMO: dict[tuple[int, bool], tuple[FloatArray, sparse.csr_matrix]] = {}
+
+
+def _sparse_of(matrix: FloatArray, transpose: bool = False) -> sparse.csr_matrix:
+    """CSR form of a (large, shared) dense matrix, converted once per array object.
+
+    A closed loop builds a new instance every step around the same A and B arrays
+    (instances are immutable), so the conversion is memoised on the array's identity; the
+    memo keeps the array alive, so the identity cannot be reused while it is stored.
+    """
+    key = (id(matrix), transpose)
+    hit = _SPARSE_MEMO.get(key)
+    if hit is not None and hit[0] is matrix:
+        return hit[1]
+    if len(_SPARSE_MEMO) >= 4:
+        _SPARSE_MEMO.clear()
+    converted = sparse.csr_matrix(matrix.T if transpose else matrix)
+    _SPARSE_MEMO[key] = (matrix, converted)
+    return converted
+
+
 @dataclass(frozen=True)
 class DelayRows:
     """The delay rows Σ_j coef_ij / u_j² + T_d <= T_th_i.
@@ -235,7 +256,7 @@ class PrimalProblem:
     def objective_parts(self, u: ArrayLike) -> tuple[float, float]:
         """(J1, J2): control error ||A x̂ + B u - x*||² and α Σ_j E_j."""
         u = np.asarray(u, dtype=np.float64)
-        residual = self.offset + self.B @ u
+        residual = self.offset + self.B_op @ u
         return float(residual @ residual), float(self.alpha * self.energy_weight * (u @ u))
 
     def objective(self, u: ArrayLike) -> float:
@@ -246,14 +267,25 @@ class PrimalProblem:
     def gradient(self, u: ArrayLike) -> FloatArray:
         """∇J(u) = 2 B'(c + B u) + 2 α Δ k_p u."""
         u = np.asarray(u, dtype=np.float64)
-        return 2.0 * (self.B.T @ (self.offset + self.B @ u)) + 2.0 * self.alpha * (
+        return 2.0 * (self.B_op_T @ (self.offset + self.B_op @ u)) + 2.0 * self.alpha * (
             self.energy_weight * u
         )
 
     @cached_property
     def B_csr(self) -> sparse.csr_matrix:
         """B as a sparse matrix (each POI is reached by a few actuators)."""
-        return sparse.csr_matrix(self.B)
+        return _sparse_of(self.B)
+
+    @cached_property
+    def B_op(self) -> FloatArray | sparse.csr_matrix:
+        """B for products: dense when small, else sparse (a step is then linear in n_a)."""
+        return self.B if self.B.size <= DENSE_ENTRIES else self.B_csr
+
+    @cached_property
+    def B_op_T(self) -> FloatArray | sparse.csr_matrix:
+        """The transpose of :attr:`B_op`."""
+        op = self.B_op
+        return op.T if isinstance(op, np.ndarray) else _sparse_of(self.B, transpose=True)
 
     @cached_property
     def objective_hessian_sparse(self) -> sparse.csr_matrix:

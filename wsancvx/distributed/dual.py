@@ -97,9 +97,11 @@ class ClassStep:
 
     def __post_init__(self) -> None:
         S, n = self.u.shape
-        for phase in ("setup", "inner", "outer"):
-            for store in (self.sent_msg, self.sent_flt, self.recv_msg, self.recv_flt):
-                store[phase] = np.zeros((S, n), dtype=np.int64)
+        stores = (self.sent_msg, self.sent_flt, self.recv_msg, self.recv_flt)
+        block = np.zeros((3, len(stores), S, n), dtype=np.int64)  # one allocation for all
+        for p, phase in enumerate(("setup", "inner", "outer")):
+            for c, store in enumerate(stores):
+                store[phase] = block[p, c]
         self.outer = np.zeros(S, dtype=np.int64)
         self.inner = np.zeros(S, dtype=np.int64)
         self.done = np.zeros(S, dtype=bool)

@@ -246,7 +246,9 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
             mu += lam[r] * C[r, j]
             a[r, j] = 2.0 * C[r, j] / (u_new[j] * u_new[j] * u_new[j])
         if eq[j]:
-            dJ = grad[j] + 2.0 * mu / (us[j] * us[j] * us[j]) + 2.0 * (P[j] @ shift)
+            dJ = grad[j] + 2.0 * mu / (us[j] * us[j] * us[j])
+            for i in range(k):
+                dJ += 2.0 * P[j, i] * shift[i]
             for r in range(m):
                 if not ok[r]:
                     dJ -= lam[r] * a[r, j]
@@ -422,16 +424,10 @@ def run_class(P: FloatArray, D: FloatArray, q: FloatArray, cc: FloatArray, lo: F
     """
     for s in range(u.shape[0]):
         k, m = size[s], n_rows[s]
-        lam_s = lam[s, :m].copy()
-        u_s = u[s, :k].copy()
-        cnt = np.zeros((k, 8), dtype=np.int64)
-        result = _subsystem(np.ascontiguousarray(P[s, :k, :k]), D[s, :k].copy(),
-                            q[s, :k].copy(), cc[s], lo[s, :k].copy(), hi[s, :k].copy(),
-                            np.ascontiguousarray(C[s, :m, :k]), lam_s, u_s, settings, cnt)
+        # views of the padded arrays: lam, u and the counters are updated in place
+        result = _subsystem(P[s, :k, :k], D[s, :k], q[s, :k], cc[s], lo[s, :k], hi[s, :k],
+                            C[s, :m, :k], lam[s, :m], u[s, :k], settings, counters[s, :k])
         outer[s], inner[s], done[s], gap[s], viol[s] = result
-        lam[s, :m] = lam_s
-        u[s, :k] = u_s
-        counters[s, :k] += cnt
 
 
 def settings_vector(settings: Settings) -> FloatArray:

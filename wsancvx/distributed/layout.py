@@ -109,7 +109,7 @@ def _multi_rows(problem: PrimalProblem) -> IntArray:
     """Delay rows with two or more actuators (single-actuator rows are local bounds)."""
     if problem.delay is None or not problem.delay.m:
         return np.zeros(0, dtype=np.int64)
-    return np.flatnonzero((problem.delay.coef > 0).sum(axis=1) > 1).astype(np.int64)
+    return np.flatnonzero(np.diff(problem.delay.coef_csr.indptr) > 1).astype(np.int64)
 
 
 def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
@@ -217,10 +217,11 @@ def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
     if not len(rows):
         return True
     assert problem.delay is not None
-    support = problem.delay.coef[rows] > 0
-    labels = np.where(support, layout.label[None, :], -1)
-    high = labels.max(axis=1)
-    low = np.where(support, labels, np.iinfo(np.int64).max).min(axis=1)
+    picked = problem.delay.coef_csr[rows]  # rows have >= 2 stored entries, none empty
+    labels = layout.label[picked.indices]
+    starts = picked.indptr[:-1]
+    high = np.maximum.reduceat(labels, starts)
+    low = np.minimum.reduceat(labels, starts)
     return bool(np.all(high == low))
 
 
@@ -229,11 +230,24 @@ class LayoutCache:
 
     def __init__(self) -> None:
         self._layouts: dict[str, Layout] = {}
+        # The last topology's arrays and key: a closed loop passes the same A and B objects
+        # every step (instances are immutable), so hashing them again is skipped.
+        self._last: tuple[FloatArray, FloatArray, float, str] | None = None
+
+    def _key(self, problem: PrimalProblem) -> str:
+        weight = problem.alpha * problem.energy_weight
+        last = self._last
+        if last is not None and last[0] is problem.A and last[1] is problem.B and \
+                last[2] == weight:
+            return last[3]
+        key = structure_key(problem)
+        self._last = (problem.A, problem.B, weight, key)
+        return key
 
     def get(self, problem: PrimalProblem) -> tuple[Layout, IntArray, bool]:
         """The layout for this instance, its multi-actuator rows, and whether it is new."""
         rows = _multi_rows(problem)
-        key = structure_key(problem)
+        key = self._key(problem)
         layout = self._layouts.get(key)
         fresh = layout is None
         if layout is None:

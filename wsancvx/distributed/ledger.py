@@ -99,7 +99,7 @@ class Ledger:
         received_messages: IntArray,
         received_floats: IntArray,
     ) -> None:
-        """Add counts accumulated elsewhere (batched per subsystem) for some actuators."""
+        """Add counts accumulated elsewhere (batched per subsystem) for distinct actuators."""
         counters = self.phases[phase]
         for target, value in (
             (counters.sent_messages, sent_messages),
@@ -107,8 +107,7 @@ class Ledger:
             (counters.received_messages, received_messages),
             (counters.received_floats, received_floats),
         ):
-            np.add.at(target, np.asarray(actuators, dtype=np.int64),
-                      np.asarray(value, dtype=np.int64))
+            target[actuators] += value  # no repeats among ``actuators``
 
     @property
     def messages(self) -> int:
@@ -127,7 +126,10 @@ class Ledger:
 
     def per_actuator(self, key: str) -> IntArray:
         """One counter (e.g. ``"sent_messages"``) summed over phases, per actuator."""
-        return np.sum([getattr(c, key) for c in self.phases.values()], axis=0)
+        total = np.zeros(self.n_a, dtype=np.int64)
+        for counters in self.phases.values():
+            total += getattr(counters, key)
+        return total
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form stored in ``SolveResult.extras["ledger"]``."""

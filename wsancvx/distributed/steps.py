@@ -24,7 +24,8 @@ def row_slots(layout: Layout, problem: PrimalProblem, rows: IntArray
     if not len(rows):
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     assert problem.delay is not None
-    first = np.argmax(problem.delay.coef[rows] > 0, axis=1)
+    coef = problem.delay.coef_csr  # sorted indices: the first stored column of each row
+    first = coef.indices[coef.indptr[rows]]
     sub = layout.label[first]
     order = np.argsort(sub, kind="stable")
     slot = np.empty(len(rows), dtype=np.int64)
@@ -58,7 +59,7 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     """
     lo, hi = (problem.u_min, problem.u_max) if raw else problem.box
     u0 = np.clip(u0, lo, hi)
-    q = problem.B.T @ problem.offset
+    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
     valid = layout.state_label >= 0
     cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
                      minlength=layout.n_sub)
@@ -66,8 +67,11 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
     if len(rows):
         assert problem.delay is not None
-        chat = problem.delay.coef[rows] / (1.0 if raw else problem.delay.budget[rows][:, None])
-        r_nz, j_nz = np.nonzero(chat > 0)
+        picked = problem.delay.coef_csr[rows].tocoo()
+        r_nz, j_nz = picked.row.astype(np.int64), picked.col.astype(np.int64)
+        values = picked.data / (1.0 if raw else problem.delay.budget[rows][r_nz])
+        positive = values > 0
+        r_nz, j_nz, values = r_nz[positive], j_nz[positive], values[positive]
     steps = []
     for c, cls in enumerate(layout.classes):
         S, n = cls.gidx.shape
@@ -87,7 +91,7 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
             lam[spos[mine], slot[mine]] = np.maximum(lam_hat0[mine], 0.0)
             keep = layout.act_class[j_nz] == c
             C[layout.act_spos[j_nz[keep]], slot[r_nz[keep]], layout.act_local[j_nz[keep]]] = (
-                chat[r_nz[keep], j_nz[keep]]
+                values[keep]
             )
         steps.append(ClassStep(
             cls=cls,
@@ -139,27 +143,26 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     lam_delay = lam_delay.copy()
     lam_energy = np.zeros(problem.n_a)
     grad = problem.gradient(u)
-    if problem.delay is not None and problem.delay.m:
-        active = np.flatnonzero(lam_delay > 0)
-        if len(active):
-            coef = problem.delay.coef[active]
-            safe = np.where(np.any(coef > 0, axis=0), u, 1.0)
-            grad = grad - 2.0 * (lam_delay[active] @ coef) / safe**3
+    if problem.delay is not None and problem.delay.m and np.any(lam_delay > 0):
+        weights = np.asarray(problem.delay.coef_op_T @ np.maximum(lam_delay, 0.0)).ravel()
+        moving = weights != 0
+        grad = grad.copy()
+        grad[moving] -= 2.0 * weights[moving] / u[moving] ** 3
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
     if problem.delay is not None and problem.delay.m:
-        coef = problem.delay.coef
-        single = np.flatnonzero((coef > 0).sum(axis=1) == 1)
+        coef = problem.delay.coef_csr
+        single = np.flatnonzero(np.diff(coef.indptr) == 1)
         if len(single):
-            j = np.argmax(coef[single] > 0, axis=1)
-            implied = np.sqrt(coef[single, j] / problem.delay.budget[single])
+            j = coef.indices[coef.indptr[single]].astype(np.int64)
+            c_single = coef.data[coef.indptr[single]]
+            implied = np.sqrt(c_single / problem.delay.budget[single])
             pinned = (u[j] <= lo[j] + 1e-9 * width[j]) & (implied >= lo[j] * (1 - 1e-12))
             pinned &= grad[j] > 0
-            taken = np.zeros(problem.n_a, dtype=bool)
-            for r, a, ok in zip(single, j, pinned, strict=True):
-                if ok and not taken[a]:  # ties: the first row that makes the bound
-                    lam_delay[r] = grad[a] / (2.0 * coef[r, a] / u[a] ** 3)
-                    taken[a] = True
+            # ties: the first row that makes an actuator's bound takes its multiplier
+            _, first = np.unique(j[pinned], return_index=True)
+            r, a = single[pinned][first], j[pinned][first]
+            lam_delay[r] = grad[a] / (2.0 * c_single[pinned][first] / u[a] ** 3)
     radius = problem.energy_radius
     energy_made = (radius <= problem.u_max) & (u >= hi - 1e-9 * width) & (u > 0)
     energy_made &= grad < 0
