@@ -64,6 +64,7 @@ def closed_loop(seed: int, steps: int) -> dict[str, Any]:
     problems = _sequence("paper", seed, steps)
     clarabel, lda = make_method("clarabel"), make_method("lda")
     lda_numpy = make_method("lda", engine="numpy")
+    make_method("lda").solve(problems[0])  # load the compiled kernel before timing
     t_c, t_w, t_np, t_cold, gaps, viol, cert, ref_ok = [], [], [], [], [], [], [], []
     previous = previous_np = None
     for problem in problems:

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep
-from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.layout import Layout, row_entries
 from wsancvx.problem import PrimalProblem
 
 FloatArray = NDArray[np.float64]
@@ -67,9 +67,8 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
     if len(rows):
         assert problem.delay is not None
-        picked = problem.delay.coef_csr[rows].tocoo()
-        r_nz, j_nz = picked.row.astype(np.int64), picked.col.astype(np.int64)
-        values = picked.data / (1.0 if raw else problem.delay.budget[rows][r_nz])
+        r_nz, j_nz, values = row_entries(problem.delay.coef_csr, rows)
+        values = values / (1.0 if raw else problem.delay.budget[rows][r_nz])
         positive = values > 0
         r_nz, j_nz, values = r_nz[positive], j_nz[positive], values[positive]
     steps = []
