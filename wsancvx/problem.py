@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -60,6 +61,12 @@ def _scalar(name: str, value: Any, positive: bool = True) -> float:
 #: Up to this many coefficients the delay rows are multiplied densely: per-step evaluations
 #: (certificates, closed loops) are dominated by scipy.sparse's call overhead below it.
 DENSE_ENTRIES = 65_536
+
+
+def _product_operand(dense: FloatArray, to_sparse: Callable[[], sparse.csr_matrix]
+                     ) -> FloatArray | sparse.csr_matrix:
+    """The matrix to multiply with: ``dense`` when small, else ``to_sparse()``."""
+    return dense if dense.size <= DENSE_ENTRIES else to_sparse()
 
 
 _SPARSE_MEMO: dict[tuple[int, bool], tuple[FloatArray, sparse.csr_matrix]] = {}
@@ -122,13 +129,12 @@ class DelayRows:
     @cached_property
     def coef_op(self) -> FloatArray | sparse.csr_matrix:
         """The coefficients for products: dense when small (sparse calls cost ~10 µs each)."""
-        return self.coef if self.coef.size <= DENSE_ENTRIES else self.coef_csr
+        return _product_operand(self.coef, lambda: self.coef_csr)
 
     @cached_property
     def coef_op_T(self) -> FloatArray | sparse.csr_matrix:
         """The transpose of :attr:`coef_op`, for products with multipliers."""
-        op = self.coef_op
-        return op.T if isinstance(op, np.ndarray) else sparse.csr_matrix(op.T)
+        return _product_operand(self.coef.T, lambda: sparse.csr_matrix(self.coef_csr.T))
 
 
 @dataclass(frozen=True)
@@ -279,13 +285,12 @@ class PrimalProblem:
     @cached_property
     def B_op(self) -> FloatArray | sparse.csr_matrix:
         """B for products: dense when small, else sparse (a step is then linear in n_a)."""
-        return self.B if self.B.size <= DENSE_ENTRIES else self.B_csr
+        return _product_operand(self.B, lambda: self.B_csr)
 
     @cached_property
     def B_op_T(self) -> FloatArray | sparse.csr_matrix:
         """The transpose of :attr:`B_op`."""
-        op = self.B_op
-        return op.T if isinstance(op, np.ndarray) else _sparse_of(self.B, transpose=True)
+        return _product_operand(self.B.T, lambda: _sparse_of(self.B, transpose=True))
 
     @cached_property
     def objective_hessian_sparse(self) -> sparse.csr_matrix:

@@ -160,11 +160,23 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatA
 
 
 @njit(cache=True)
+def _split_row(terms: FloatArray, r: int, moving: NDArray[np.bool_]) -> tuple[float, float]:
+    """Row r's terms of the ``moving`` outputs V, and T = 1 - the terms of the others."""
+    V, T = 0.0, 1.0
+    for j in range(terms.shape[1]):
+        if moving[j]:
+            V += terms[r, j]
+        else:
+            T -= terms[r, j]
+    return V, T
+
+
+@njit(cache=True)
 def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
            grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
            reg: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The head's dual Newton model on the piece where ``free`` outputs move (``dual_step``)."""
-    m, k = terms.shape
+    m = terms.shape[0]
     idx = np.flatnonzero(free)
     f = idx.shape[0]
     M = np.zeros((m, m))
@@ -189,12 +201,7 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
                         offset[r] += jac[r, idx[a]] * X[a, c]
     rhs_d = np.empty(m)
     for r in range(m):
-        V, T = 0.0, 1.0
-        for j in range(k):
-            if free[j]:
-                V += terms[r, j]
-            else:
-                T -= terms[r, j]
+        V, T = _split_row(terms, r, free)
         if V > 0 and T > 0:
             ratio = min(V / T, RATIO_CAP)
             rhs_d[r] = V * (ratio * ratio - 1.0) * 0.5 - offset[r]
@@ -216,12 +223,7 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     movable = status != 1
     scale_r = np.ones(m)
     for r in range(m):
-        V, T = 0.0, 1.0
-        for j in range(k):
-            if movable[j]:
-                V += terms[r, j]
-            else:
-                T -= terms[r, j]
+        V, T = _split_row(terms, r, movable)
         ok[r] = lam[r] <= 0 and g[r] > 0 and V > 0 and T > 0
         if ok[r]:
             scale_r[r] = np.sqrt(V / T)

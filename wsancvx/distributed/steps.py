@@ -141,12 +141,8 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     """
     lam_delay = lam_delay.copy()
     lam_energy = np.zeros(problem.n_a)
-    grad = problem.gradient(u)
-    if problem.delay is not None and problem.delay.m and np.any(lam_delay > 0):
-        weights = np.asarray(problem.delay.coef_op_T @ np.maximum(lam_delay, 0.0)).ravel()
-        moving = weights != 0
-        grad = grad.copy()
-        grad[moving] -= 2.0 * weights[moving] / u[moving] ** 3
+    # ∇_u L with the iterated rows' multipliers and no energy multipliers yet
+    grad = problem.lagrangian_gradient(u, lam_energy, np.maximum(lam_delay, 0.0))
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
     if problem.delay is not None and problem.delay.m:
