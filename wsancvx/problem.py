@@ -122,9 +122,37 @@ class DelayRows:
         return self.T_th - self.T_d
 
     @cached_property
+    def entries(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+        """The positive coefficients row by row as CSR arrays (indptr, columns, values).
+
+        Columns ascend within a row, so ``columns[indptr[i]]`` is row i's first actuator.
+        """
+        rows, cols = np.nonzero(self.coef > 0)
+        indptr = np.zeros(self.m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=self.m), out=indptr[1:])
+        return indptr, cols.astype(np.int64), self.coef[rows, cols]
+
+    def entries_of(self, rows: NDArray[np.int64]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+        """The entries of some rows: (position in ``rows``, column, value).
+
+        Index arithmetic on :attr:`entries`; scipy's row fancy-indexing costs ~40 µs a call,
+        more than a whole small control step's inner layer.
+        """
+        indptr, cols, values = self.entries
+        start = indptr[rows]
+        lengths = indptr[np.asarray(rows) + 1] - start
+        position = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+        offset = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(
+            np.cumsum(lengths) - lengths, lengths)
+        index = np.repeat(start, lengths) + offset
+        return position, cols[index], values[index]
+
+    @cached_property
     def coef_csr(self) -> sparse.csr_matrix:
         """The coefficients as a sparse matrix (their support is the rows' actuators)."""
-        return sparse.csr_matrix(self.coef)
+        indptr, cols, values = self.entries
+        return sparse.csr_matrix((values, cols, indptr), shape=self.coef.shape)
 
     @cached_property
     def coef_op(self) -> FloatArray | sparse.csr_matrix:

@@ -105,27 +105,11 @@ class Layout:
     n_sub: int
 
 
-def row_entries(matrix: sparse.csr_matrix, rows: IntArray
-                ) -> tuple[IntArray, IntArray, FloatArray]:
-    """Stored entries of some rows of a CSR matrix: (position in ``rows``, column, value).
-
-    Plain index arithmetic on the CSR arrays: scipy's row fancy-indexing costs ~40 µs per
-    call, more than a whole small control step's inner layer.
-    """
-    start, stop = matrix.indptr[rows], matrix.indptr[np.asarray(rows) + 1]
-    lengths = (stop - start).astype(np.int64)
-    position = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
-    offset = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(
-        np.cumsum(lengths) - lengths, lengths)
-    index = np.repeat(start, lengths) + offset
-    return position, matrix.indices[index].astype(np.int64), matrix.data[index]
-
-
 def _multi_rows(problem: PrimalProblem) -> IntArray:
     """Delay rows with two or more actuators (single-actuator rows are local bounds)."""
     if problem.delay is None or not problem.delay.m:
         return np.zeros(0, dtype=np.int64)
-    return np.flatnonzero(np.diff(problem.delay.coef_csr.indptr) > 1).astype(np.int64)
+    return np.flatnonzero(np.diff(problem.delay.entries[0]) > 1).astype(np.int64)
 
 
 def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
@@ -233,7 +217,7 @@ def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
     if not len(rows):
         return True
     assert problem.delay is not None
-    position, cols, _ = row_entries(problem.delay.coef_csr, rows)
+    position, cols, _ = problem.delay.entries_of(rows)
     labels = layout.label[cols]
     high = np.full(len(rows), -1, dtype=np.int64)
     low = np.full(len(rows), np.iinfo(np.int64).max, dtype=np.int64)

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep
-from wsancvx.distributed.layout import Layout, row_entries
+from wsancvx.distributed.layout import Layout
 from wsancvx.problem import PrimalProblem
 
 FloatArray = NDArray[np.float64]
@@ -24,8 +24,8 @@ def row_slots(layout: Layout, problem: PrimalProblem, rows: IntArray
     if not len(rows):
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     assert problem.delay is not None
-    coef = problem.delay.coef_csr  # sorted indices: the first stored column of each row
-    first = coef.indices[coef.indptr[rows]]
+    indptr, cols, _ = problem.delay.entries
+    first = cols[indptr[rows]]
     sub = layout.label[first]
     order = np.argsort(sub, kind="stable")
     slot = np.empty(len(rows), dtype=np.int64)
@@ -67,10 +67,8 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
     if len(rows):
         assert problem.delay is not None
-        r_nz, j_nz, values = row_entries(problem.delay.coef_csr, rows)
+        r_nz, j_nz, values = problem.delay.entries_of(rows)
         values = values / (1.0 if raw else problem.delay.budget[rows][r_nz])
-        positive = values > 0
-        r_nz, j_nz, values = r_nz[positive], j_nz[positive], values[positive]
     steps = []
     for c, cls in enumerate(layout.classes):
         S, n = cls.gidx.shape
@@ -146,11 +144,11 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
     if problem.delay is not None and problem.delay.m:
-        coef = problem.delay.coef_csr
-        single = np.flatnonzero(np.diff(coef.indptr) == 1)
+        indptr, cols, values = problem.delay.entries
+        single = np.flatnonzero(np.diff(indptr) == 1)
         if len(single):
-            j = coef.indices[coef.indptr[single]].astype(np.int64)
-            c_single = coef.data[coef.indptr[single]]
+            j = cols[indptr[single]]
+            c_single = values[indptr[single]]
             implied = np.sqrt(c_single / problem.delay.budget[single])
             pinned = (u[j] <= lo[j] + 1e-9 * width[j]) & (implied >= lo[j] * (1 - 1e-12))
             pinned &= grad[j] > 0
