@@ -287,10 +287,31 @@ class PrimalProblem:
         return lo, hi
 
     # ------------------------------------------------------------ evaluation
+    def _at_last_point(self, name: str, u: FloatArray,
+                       compute: Callable[[FloatArray], FloatArray]) -> FloatArray:
+        """``compute(u)``, remembered for the last u (a certificate evaluates one point ~3×).
+
+        The instance is immutable and u is compared by value; the remembered array is
+        read-only, so a caller cannot change it behind the memo's back.
+        """
+        key = u.tobytes()
+        slot = "_last_" + name
+        hit = self.__dict__.get(slot)
+        if hit is not None and hit[0] == key:
+            return hit[1]  # type: ignore[no-any-return]
+        value = compute(u)
+        value.flags.writeable = False
+        self.__dict__[slot] = (key, value)
+        return value
+
+    def _residual(self, u: FloatArray) -> FloatArray:
+        """c + B u, the predicted control error."""
+        return self._at_last_point("residual", u, lambda v: self.offset + self.B_op @ v)
+
     def objective_parts(self, u: ArrayLike) -> tuple[float, float]:
         """(J1, J2): control error ||A x̂ + B u - x*||² and α Σ_j E_j."""
         u = np.asarray(u, dtype=np.float64)
-        residual = self.offset + self.B_op @ u
+        residual = self._residual(u)
         return float(residual @ residual), float(self.alpha * self.energy_weight * (u @ u))
 
     def objective(self, u: ArrayLike) -> float:
@@ -301,9 +322,8 @@ class PrimalProblem:
     def gradient(self, u: ArrayLike) -> FloatArray:
         """∇J(u) = 2 B'(c + B u) + 2 α Δ k_p u."""
         u = np.asarray(u, dtype=np.float64)
-        return 2.0 * (self.B_op_T @ (self.offset + self.B_op @ u)) + 2.0 * self.alpha * (
-            self.energy_weight * u
-        )
+        return self._at_last_point("gradient", u, lambda v: 2.0 * (
+            self.B_op_T @ self._residual(v)) + 2.0 * self.alpha * (self.energy_weight * v))
 
     @cached_property
     def B_csr(self) -> sparse.csr_matrix:
@@ -349,7 +369,11 @@ class PrimalProblem:
         """G_i(u) = Σ_j coef_ij / u_j² (the actuation delay of each row)."""
         if self.delay is None:
             return np.zeros(0)
-        u = np.asarray(u, dtype=np.float64)
+        return self._at_last_point("delay_terms", np.asarray(u, dtype=np.float64),
+                                   self._delay_terms)
+
+    def _delay_terms(self, u: FloatArray) -> FloatArray:
+        assert self.delay is not None
         positive = u > 0
         coef = self.delay.coef_op
         inverse_sq = np.where(positive, 1.0 / np.where(positive, u, 1.0) ** 2, 0.0)
