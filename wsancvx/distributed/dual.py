@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from wsancvx.distributed.channel import Channel
 from wsancvx.distributed.layout import Layout, SizeClass
+from wsancvx.distributed.ledger import COUNTERS, PHASES
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -89,6 +90,7 @@ class ClassStep:
     sent_flt: dict[str, IntArray] = field(default_factory=dict)
     recv_msg: dict[str, IntArray] = field(default_factory=dict)
     recv_flt: dict[str, IntArray] = field(default_factory=dict)
+    counters: IntArray = field(init=False)
     outer: IntArray = field(init=False)
     inner: IntArray = field(init=False)
     done: BoolArray = field(init=False)
@@ -98,10 +100,11 @@ class ClassStep:
     def __post_init__(self) -> None:
         S, n = self.u.shape
         stores = (self.sent_msg, self.sent_flt, self.recv_msg, self.recv_flt)
-        block = np.zeros((3, len(stores), S, n), dtype=np.int64)  # one allocation for all
-        for p, phase in enumerate(("setup", "inner", "outer")):
+        # one block (phase, counter, S, n) in the ledger's orders; the dicts are views of it
+        self.counters = np.zeros((len(PHASES), len(COUNTERS), S, n), dtype=np.int64)
+        for p, phase in enumerate(PHASES):
             for c, store in enumerate(stores):
-                store[phase] = block[p, c]
+                store[phase] = self.counters[p, c]
         self.outer = np.zeros(S, dtype=np.int64)
         self.inner = np.zeros(S, dtype=np.int64)
         self.done = np.zeros(S, dtype=bool)

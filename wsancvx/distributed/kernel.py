@@ -10,7 +10,7 @@ lossy links); ``tests/test_lda_kernel.py`` checks that the two agree on outputs,
 multipliers, iteration counts and every ledger counter.
 
 Ledger counters are incremented where the messages are sent, per actuator, in one int64
-array per subsystem slot with columns ``COUNTERS``.
+array per subsystem slot (inner then outer phase, the ledger's four counters each).
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ from wsancvx.distributed.dual import (
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Columns of the counter array: (phase, counter) in this order.
-COUNTERS = tuple((phase, store) for phase in ("inner", "outer")
-                 for store in ("sent_msg", "sent_flt", "recv_msg", "recv_flt"))
-_IN, _OUT = 0, 4  # first column of each phase
+#: Columns of a subsystem's counter array: the ledger's four counters of the inner phase,
+#: then of the outer phase.
+_IN, _OUT = 0, 4
+_COLUMNS = 8
 
 
 @njit(cache=True)
@@ -421,8 +421,9 @@ def run_class(P: FloatArray, D: FloatArray, q: FloatArray, cc: FloatArray, lo: F
               viol: FloatArray) -> None:
     """Every subsystem of a size class; results and counters written into the arrays.
 
-    ``counters`` is (S, n, 8) with columns :data:`COUNTERS`; ``settings`` holds tol_gap,
-    tol_violation, tol_inner, max_outer, max_inner, rho0 and the Newton steps per round.
+    ``counters`` is (S, n, 8): inner then outer phase, the ledger's four counters each;
+    ``settings`` holds tol_gap, tol_violation, tol_inner, max_outer, max_inner, rho0 and
+    the Newton steps per round.
     """
     for s in range(u.shape[0]):
         k, m = size[s], n_rows[s]
@@ -444,9 +445,9 @@ def run_compiled(steps: list[ClassStep], settings: Settings) -> None:
     vector = settings_vector(settings)
     for step in steps:
         cls = step.cls
-        counters = np.zeros((*cls.real.shape, len(COUNTERS)), dtype=np.int64)
+        counters = np.zeros((*cls.real.shape, _COLUMNS), dtype=np.int64)
         run_class(cls.P, cls.D, step.q, step.cc, step.lo, step.hi, step.C,
                   step.rmask.sum(axis=1), step.lam, step.u, cls.size, vector, counters,
                   step.outer, step.inner, step.done, step.gap, step.viol)
-        for c, (phase, store) in enumerate(COUNTERS):
-            getattr(step, store)[phase] += counters[:, :, c]
+        # (S, n, inner|outer, counter) -> the step's (phase, counter, S, n) block
+        step.counters[1:] += counters.reshape(*cls.real.shape, 2, 4).transpose(2, 3, 0, 1)

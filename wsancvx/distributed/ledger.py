@@ -31,28 +31,8 @@ from numpy.typing import NDArray
 IntArray = NDArray[np.int64]
 
 PHASES = ("setup", "inner", "outer")
-
-
-@dataclass
-class _Counters:
-    """Per-actuator counters of one phase."""
-
-    sent_messages: IntArray
-    sent_floats: IntArray
-    received_messages: IntArray
-    received_floats: IntArray
-
-    @classmethod
-    def zeros(cls, n: int) -> _Counters:
-        return cls(*(np.zeros(n, dtype=np.int64) for _ in range(4)))
-
-    def totals(self) -> dict[str, int]:
-        return {
-            "sent_messages": int(self.sent_messages.sum()),
-            "sent_floats": int(self.sent_floats.sum()),
-            "received_messages": int(self.received_messages.sum()),
-            "received_floats": int(self.received_floats.sum()),
-        }
+#: The four counters kept per actuator and phase, in the order of :attr:`Ledger.counts`.
+COUNTERS = ("sent_messages", "sent_floats", "received_messages", "received_floats")
 
 
 @dataclass
@@ -63,56 +43,30 @@ class Ledger:
     ----------
     n_a
         Number of actuators.
+
+    Attributes
+    ----------
+    counts
+        (phase, counter, actuator) in the orders of :data:`PHASES` and :data:`COUNTERS`.
     """
 
     n_a: int
-    phases: dict[str, _Counters] = field(init=False)
+    counts: IntArray = field(init=False)
     subsystem_outer: list[int] = field(default_factory=list)
     subsystem_inner: list[int] = field(default_factory=list)
     subsystem_size: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.phases = {phase: _Counters.zeros(self.n_a) for phase in PHASES}
+        self.counts = np.zeros((len(PHASES), len(COUNTERS), self.n_a), dtype=np.int64)
 
-    def send(self, phase: str, sender: IntArray, floats: IntArray | int) -> None:
-        """Record one message from each ``sender`` (repeats allowed) carrying ``floats``."""
-        counters = self.phases[phase]
-        sender = np.asarray(sender, dtype=np.int64).ravel()
-        floats_arr = np.broadcast_to(np.asarray(floats, dtype=np.int64), sender.shape).ravel()
-        np.add.at(counters.sent_messages, sender, 1)
-        np.add.at(counters.sent_floats, sender, floats_arr)
-
-    def receive(self, phase: str, receiver: IntArray, floats: IntArray | int) -> None:
-        """Record one delivered message at each ``receiver`` carrying ``floats``."""
-        counters = self.phases[phase]
-        receiver = np.asarray(receiver, dtype=np.int64).ravel()
-        floats_arr = np.broadcast_to(np.asarray(floats, dtype=np.int64), receiver.shape).ravel()
-        np.add.at(counters.received_messages, receiver, 1)
-        np.add.at(counters.received_floats, receiver, floats_arr)
-
-    def add_counts(
-        self,
-        phase: str,
-        actuators: IntArray,
-        sent_messages: IntArray,
-        sent_floats: IntArray,
-        received_messages: IntArray,
-        received_floats: IntArray,
-    ) -> None:
-        """Add counts accumulated elsewhere (batched per subsystem) for distinct actuators."""
-        counters = self.phases[phase]
-        for target, value in (
-            (counters.sent_messages, sent_messages),
-            (counters.sent_floats, sent_floats),
-            (counters.received_messages, received_messages),
-            (counters.received_floats, received_floats),
-        ):
-            target[actuators] += value  # no repeats among ``actuators``
+    def add_counts(self, actuators: IntArray, counts: IntArray) -> None:
+        """Add counts accumulated elsewhere: (phase, counter, k) for k distinct actuators."""
+        self.counts[:, :, actuators] += counts
 
     @property
     def messages(self) -> int:
         """All messages sent in this step, every phase."""
-        return sum(int(c.sent_messages.sum()) for c in self.phases.values())
+        return int(self.counts[:, 0].sum())
 
     @property
     def n_lambda(self) -> int:
@@ -126,25 +80,23 @@ class Ledger:
 
     def per_actuator(self, key: str) -> IntArray:
         """One counter (e.g. ``"sent_messages"``) summed over phases, per actuator."""
-        total = np.zeros(self.n_a, dtype=np.int64)
-        for counters in self.phases.values():
-            total += getattr(counters, key)
-        return total
+        return np.asarray(self.counts[:, COUNTERS.index(key)].sum(axis=0))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form stored in ``SolveResult.extras["ledger"]``."""
-        keys = ("sent_messages", "sent_floats", "received_messages", "received_floats")
+        totals = self.counts.sum(axis=2).tolist()
+        by_actuator = self.counts.sum(axis=0).tolist()
+        lists = self.counts.tolist()
         return {
             "n_lambda": self.n_lambda,
             "n_u": self.n_u,
             "messages": self.messages,
-            "floats": int(sum(int(c.sent_floats.sum()) for c in self.phases.values())),
-            "by_phase": {phase: c.totals() for phase, c in self.phases.items()},
-            "per_actuator": {key: self.per_actuator(key).tolist() for key in keys},
-            "per_actuator_by_phase": {
-                phase: {key: getattr(c, key).tolist() for key in keys}
-                for phase, c in self.phases.items()
-            },
+            "floats": int(self.counts[:, 1].sum()),
+            "by_phase": {phase: dict(zip(COUNTERS, totals[p], strict=True))
+                         for p, phase in enumerate(PHASES)},
+            "per_actuator": dict(zip(COUNTERS, by_actuator, strict=True)),
+            "per_actuator_by_phase": {phase: dict(zip(COUNTERS, lists[p], strict=True))
+                                      for p, phase in enumerate(PHASES)},
             "subsystems": {
                 "size": list(self.subsystem_size),
                 "outer": list(self.subsystem_outer),

@@ -51,10 +51,7 @@ def _ledger(layout: Layout, steps: list[Any], n_a: int) -> Ledger:
     size = np.zeros(layout.n_sub, dtype=np.int64)
     for step in steps:
         real = step.cls.real
-        ids = step.cls.gidx[real]
-        for phase in ("setup", "inner", "outer"):
-            ledger.add_counts(phase, ids, step.sent_msg[phase][real], step.sent_flt[phase][real],
-                              step.recv_msg[phase][real], step.recv_flt[phase][real])
+        ledger.add_counts(step.cls.gidx[real], step.counters[:, :, real])
         outer[step.cls.sub] = step.outer
         inner[step.cls.sub] = step.inner
         size[step.cls.sub] = step.cls.size
