@@ -219,11 +219,9 @@ def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
     assert problem.delay is not None
     position, cols, _ = problem.delay.entries_of(rows)
     labels = layout.label[cols]
-    high = np.full(len(rows), -1, dtype=np.int64)
-    low = np.full(len(rows), np.iinfo(np.int64).max, dtype=np.int64)
-    np.maximum.at(high, position, labels)
-    np.minimum.at(low, position, labels)
-    return bool(np.all(high == low))
+    # entries come row by row: each must share the subsystem of its row's first entry
+    first = np.searchsorted(position, np.arange(len(rows)))
+    return bool(np.all(labels == labels[first][position]))
 
 
 class LayoutCache:

@@ -69,10 +69,11 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
         assert problem.delay is not None
         r_nz, j_nz, values = problem.delay.entries_of(rows)
         values = values / (1.0 if raw else problem.delay.budget[rows][r_nz])
+    per_actuator = np.stack([lo, hi, q, u0])  # gathered into the slots in one operation
     steps = []
     for c, cls in enumerate(layout.classes):
         S, n = cls.gidx.shape
-        g = np.maximum(cls.gidx, 0)
+        slot_lo, slot_hi, slot_q, slot_u = np.where(cls.real, per_actuator[:, cls.gidx], 0.0)
         m = int(rows_per_sub[cls.sub].max(initial=0))
         C = np.zeros((S, m, n))
         rmask = np.zeros((S, m), dtype=bool)
@@ -92,15 +93,15 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
             )
         steps.append(ClassStep(
             cls=cls,
-            lo=np.where(cls.real, lo[g], 0.0),
-            hi=np.where(cls.real, hi[g], 0.0),
-            q=np.where(cls.real, q[g], 0.0),
+            lo=slot_lo,
+            hi=slot_hi,
+            q=slot_q,
             cc=np.asarray(cc[cls.sub], dtype=np.float64),
             C=C,
             rmask=rmask,
             row_index=row_index,
             lam=lam,
-            u=np.where(cls.real, u0[g], 0.0),
+            u=slot_u,
         ))
     return steps
 
