@@ -30,7 +30,7 @@ import numpy as np
 
 from comparisons.report import publish_markdown
 from wsancvx.builder import first_step_problem, relax_infeasible_rows
-from wsancvx.problem import PrimalProblem
+from wsancvx.problem import DelayRows, PrimalProblem
 from wsancvx.result import SolveResult
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.sequence import problem_sequence
@@ -43,8 +43,22 @@ def _sequence(name: str, seed: int, steps: int, controller: str = "clarabel"
     return [relax_infeasible_rows(p)[0] for p in problem_sequence(scenario, steps, controller)]
 
 
+def _fresh(problem: PrimalProblem) -> PrimalProblem:
+    """The same instance as a new object (same arrays, nothing cached), as a loop hands over.
+
+    Every timed solve gets its own copy: an instance caches what it derives (box,
+    feasibility, delay-row entries), and the method timed second must not inherit the first
+    one's work.
+    """
+    delay = problem.delay
+    rows = None if delay is None else DelayRows(coef=delay.coef, T_th=delay.T_th,
+                                                T_d=delay.T_d, poi=delay.poi)
+    return problem.replace(delay=rows)
+
+
 def _timed(method: Any, problem: PrimalProblem, warm: SolveResult | None = None
            ) -> tuple[SolveResult, float]:
+    problem = _fresh(problem)
     start = time.perf_counter()
     result = method.solve(problem, warm_start=warm)
     return result, time.perf_counter() - start
@@ -231,8 +245,8 @@ def report(args: argparse.Namespace) -> str:
              f"Python {platform.python_version()}, numpy {np.__version__}, "
              f"{platform.processor() or platform.machine()}; "
              f"{'quick' if args.quick else 'full'} run. Times are wall-clock "
-             "`Method.solve()` (both include the certificate), medians over warm steps "
-             "(k >= 2).", ""]
+             "`Method.solve()` (both include the pre-check and the certificate), each on its "
+             "own fresh copy of the instance, medians over warm steps (k >= 2).", ""]
     loop = closed_loop(0, steps)
     tc, tw, tnp, tcold = (np.array(loop[k])
                           for k in ("t_clarabel", "t_warm", "t_numpy", "t_cold"))

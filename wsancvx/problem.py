@@ -264,7 +264,8 @@ class PrimalProblem:
     @cached_property
     def offset(self) -> FloatArray:
         """c = A x̂ - x*, so that the control error is ||c + B u||²."""
-        return self.A @ self.x_hat - self.x_star
+        A = _product_operand(self.A, lambda: _sparse_of(self.A))
+        return np.asarray(A @ self.x_hat).ravel() - self.x_star
 
     @cached_property
     def energy_radius(self) -> FloatArray:
@@ -282,8 +283,11 @@ class PrimalProblem:
         lo = np.maximum(self.u_min, -self.energy_radius)
         hi = np.minimum(self.u_max, self.energy_radius)
         if self.delay is not None and self.delay.m:
-            implied = np.sqrt(np.max(self.delay.coef / self.delay.budget[:, None], axis=0))
-            lo = np.maximum(lo, implied)
+            indptr, cols, values = self.delay.entries
+            row = np.repeat(np.arange(self.delay.m), np.diff(indptr))
+            implied = np.zeros(self.n_a)
+            np.maximum.at(implied, cols, values / self.delay.budget[row])
+            lo = np.maximum(lo, np.sqrt(implied))
         return lo, hi
 
     # ------------------------------------------------------------ evaluation
