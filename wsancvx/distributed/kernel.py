@@ -19,13 +19,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from wsancvx.distributed.dual import (
-    BREAK_OVERSHOOT,
-    BUNDLE_FIXED_FLOATS,
-    RATIO_CAP,
-    ClassStep,
-    Settings,
-)
+from wsancvx.distributed.dual import BREAK_OVERSHOOT, BUNDLE_FIXED_FLOATS, RATIO_CAP, Settings
+from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.steps import Run, local_data
+from wsancvx.problem import PrimalProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -359,8 +356,13 @@ def _reply(rpa: IntArray, cnt: IntArray, active: bool) -> None:
 @njit(cache=True)
 def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: FloatArray,
                hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
-               settings: FloatArray, cnt: IntArray) -> tuple[int, int, bool, float, float]:
-    """Both layers on one subsystem until it is certified or capped (lam, u in place)."""
+               settings: FloatArray, cnt: IntArray, grad: FloatArray
+               ) -> tuple[int, int, bool, float, float]:
+    """Both layers on one subsystem until it is certified or capped.
+
+    lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
+    in place.
+    """
     tol_gap, tol_viol, tol_inner = settings[0], settings[1], settings[2]
     max_outer, max_inner, rho, steps = int(settings[3]), int(settings[4]), settings[5], \
         int(settings[6])
@@ -372,7 +374,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
             if C[r, j] > 0:
                 in_row[j] = True
                 rpa[j] += 1
-    terms, grad, curv = np.zeros((m, k)), np.zeros(k), np.zeros(k)
+    terms, curv = np.zeros((m, k)), np.zeros(k)
     status, g = np.zeros(k), np.zeros(m)
     inner = _inner(P, D, q, lo, hi, C, lam, u, tol_inner, max_inner, steps, cnt)
     outer = 1
@@ -414,23 +416,83 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
 
 
 @njit(cache=True)
-def run_class(P: FloatArray, D: FloatArray, q: FloatArray, cc: FloatArray, lo: FloatArray,
-              hi: FloatArray, C: FloatArray, n_rows: IntArray, lam: FloatArray,
-              u: FloatArray, size: IntArray, settings: FloatArray, counters: IntArray,
-              outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
-              viol: FloatArray) -> None:
-    """Every subsystem of a size class; results and counters written into the arrays.
+def _rows_by_subsystem(label: IntArray, indptr: IntArray, cols: IntArray, rows: IntArray,
+                       n_sub: int) -> tuple[IntArray, IntArray]:
+    """CSR of the multi-actuator rows by subsystem: positions in ``rows``, ascending."""
+    ptr = np.zeros(n_sub + 1, dtype=np.int64)
+    for pos in range(rows.shape[0]):
+        ptr[label[cols[indptr[rows[pos]]]] + 1] += 1
+    for s in range(n_sub):
+        ptr[s + 1] += ptr[s]
+    fill = ptr[:-1].copy()
+    order = np.empty(rows.shape[0], dtype=np.int64)
+    for pos in range(rows.shape[0]):
+        s = label[cols[indptr[rows[pos]]]]
+        order[fill[s]] = pos
+        fill[s] += 1
+    return ptr, order
 
-    ``counters`` is (S, n, 8): inner then outer phase, the ledger's four counters each;
-    ``settings`` holds tol_gap, tol_violation, tol_inner, max_outer, max_inner, rho0 and
-    the Newton steps per round.
+
+@njit(cache=True)
+def _count_setup(cnt: IntArray, idx: IntArray, col_nnz: IntArray) -> None:
+    """The set-up exchange: each actuator sends its column of B to its k - 1 peers."""
+    k = idx.shape[0]
+    if k < 2:
+        return
+    total = 0
+    for j in range(k):
+        total += col_nnz[j]
+    for j in range(k):
+        a = idx[j]
+        cnt[0, 0, a] += k - 1
+        cnt[0, 1, a] += (k - 1) * col_nnz[j]
+        cnt[0, 2, a] += k - 1
+        cnt[0, 3, a] += total - col_nnz[j]
+
+
+@njit(cache=True)
+def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub: IntArray,
+              col_nnz: IntArray, act_local: IntArray, lo: FloatArray, hi: FloatArray,
+              q: FloatArray, cc: FloatArray, row_ptr: IntArray, row_order: IntArray,
+              rows: IntArray, indptr: IntArray, cols: IntArray, values: FloatArray,
+              budget: FloatArray, lam0: FloatArray, u0: FloatArray, settings: FloatArray,
+              setup: bool, u: FloatArray, lam: FloatArray, grad: FloatArray,
+              counts: IntArray, outer: IntArray, inner: IntArray, done: NDArray[np.bool_],
+              gap: FloatArray, viol: FloatArray) -> None:
+    """Every subsystem of one size class, from the instance's global arrays.
+
+    Each subsystem gathers what its actuators hold (bounds, q, its rows' normalised
+    coefficients from the CSR entries, the warm start), runs :func:`_subsystem` and writes
+    outputs, ∇_u L, multipliers (by position in ``rows``), iteration counts and its
+    (phase, counter, actuator) ledger counts back into the global arrays.
     """
-    for s in range(u.shape[0]):
-        k, m = size[s], n_rows[s]
-        # views of the padded arrays: lam, u and the counters are updated in place
-        result = _subsystem(P[s, :k, :k], D[s, :k], q[s, :k], cc[s], lo[s, :k], hi[s, :k],
-                            C[s, :m, :k], lam[s, :m], u[s, :k], settings, counters[s, :k])
-        outer[s], inner[s], done[s], gap[s], viol[s] = result
+    for s in range(gidx.shape[0]):
+        k, g_sub = size[s], sub[s]
+        idx = gidx[s, :k]
+        first, m = row_ptr[g_sub], row_ptr[g_sub + 1] - row_ptr[g_sub]
+        C = np.zeros((m, k))
+        lam_s = np.empty(m)
+        for a in range(m):
+            pos = row_order[first + a]
+            r = rows[pos]
+            for e in range(indptr[r], indptr[r + 1]):
+                C[a, act_local[cols[e]]] = values[e] / budget[r]
+            lam_s[a] = max(lam0[pos], 0.0)
+        lo_s, hi_s, q_s, u_s = lo[idx], hi[idx], q[idx], u0[idx]
+        grad_s = np.zeros(k)
+        cnt = np.zeros((k, _COLUMNS), dtype=np.int64)
+        result = _subsystem(P[s, :k, :k], D[s, :k], q_s, cc[g_sub], lo_s, hi_s, C, lam_s,
+                            u_s, settings, cnt, grad_s)
+        outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result
+        for a in range(m):
+            lam[row_order[first + a]] = lam_s[a]
+        for j in range(k):
+            u[idx[j]], grad[idx[j]] = u_s[j], grad_s[j]
+            for c in range(4):
+                counts[1, c, idx[j]] += cnt[j, _IN + c]
+                counts[2, c, idx[j]] += cnt[j, _OUT + c]
+        if setup:
+            _count_setup(counts, idx, col_nnz[s, :k])
 
 
 def settings_vector(settings: Settings) -> FloatArray:
@@ -440,14 +502,38 @@ def settings_vector(settings: Settings) -> FloatArray:
                      settings.newton_steps], dtype=np.float64)
 
 
-def run_compiled(steps: list[ClassStep], settings: Settings) -> None:
-    """Run every size class of one control step on lossless links (state written into steps)."""
+def run_compiled(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArray,
+                 lam_hat0: FloatArray, settings: Settings, setup: bool) -> Run:
+    """One control step on lossless links, every size class compiled.
+
+    Parameters
+    ----------
+    layout, problem, rows
+        The batched subsystems, the instance and its multi-actuator delay rows.
+    u0, lam_hat0
+        Warm start: outputs (n_a; clipped into the box) and normalised multipliers of
+        ``rows``.
+    setup
+        Whether the layout is new (its set-up exchange is counted).
+    """
+    lo, hi = problem.box
+    q, cc = local_data(layout, problem)
+    n_a, n_sub = problem.n_a, layout.n_sub
+    if len(rows):
+        assert problem.delay is not None
+        indptr, cols, values = problem.delay.entries
+        budget = problem.delay.budget
+    else:
+        indptr, cols = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        values, budget = np.zeros(0), np.zeros(0)
+    row_ptr, row_order = _rows_by_subsystem(layout.label, indptr, cols, rows, n_sub)
+    run = Run.empty(n_a, n_sub, len(rows))
+    grad = run.grad = np.zeros(n_a)
     vector = settings_vector(settings)
-    for step in steps:
-        cls = step.cls
-        counters = np.zeros((*cls.real.shape, _COLUMNS), dtype=np.int64)
-        run_class(cls.P, cls.D, step.q, step.cc, step.lo, step.hi, step.C,
-                  step.rmask.sum(axis=1), step.lam, step.u, cls.size, vector, counters,
-                  step.outer, step.inner, step.done, step.gap, step.viol)
-        # (S, n, inner|outer, counter) -> the step's (phase, counter, S, n) block
-        step.counters[1:] += counters.reshape(*cls.real.shape, 2, 4).transpose(2, 3, 0, 1)
+    start = np.clip(u0, lo, hi)
+    for cls in layout.classes:
+        run_class(cls.P, cls.D, cls.gidx, cls.size, cls.sub, cls.col_nnz, layout.act_local,
+                  lo, hi, q, cc, row_ptr, row_order, rows, indptr, cols, values, budget,
+                  lam_hat0, start, vector, setup, run.u, run.lam_hat, grad, run.counts,
+                  run.outer, run.inner, run.done, run.gap, run.viol)
+    return run

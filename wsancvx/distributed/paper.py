@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep, count_broadcast
 from wsancvx.distributed.layout import Layout
-from wsancvx.distributed.steps import gather_u, prepare
+from wsancvx.distributed.steps import Run, collect, prepare
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult
 
@@ -162,15 +162,14 @@ class PaperEngine:
         step.inner += count
         return u, bool(np.any(active & (step.inner >= s.max_inner)))
 
-    def gather(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """u, energy multipliers and delay multipliers in the original scaling."""
+    def gather(self) -> tuple[Run, FloatArray, FloatArray]:
+        """The run in global terms, energy and delay multipliers in the original scaling."""
         problem = self.problem
-        u = gather_u(self.layout, self.steps, problem.n_a)
+        run = collect(self.layout, self.steps, self.rows, problem.n_a)
         lam_energy = np.zeros(problem.n_a)
-        lam_delay = np.zeros(problem.m_delay)
         for step, lamE in zip(self.steps, self.lamE, strict=True):
             real = step.cls.real
             lam_energy[step.cls.gidx[real]] = lamE[real]
-            mask = step.rmask
-            lam_delay[step.row_index[mask]] = step.lam[mask]
-        return u, lam_energy, lam_delay
+        lam_delay = np.zeros(problem.m_delay)
+        lam_delay[self.rows] = run.lam_hat  # raw rows: multipliers in the original units
+        return run, lam_energy, lam_delay

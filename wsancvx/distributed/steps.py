@@ -7,15 +7,81 @@ outputs and multipliers back, in the original scaling.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep
 from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.ledger import COUNTERS, PHASES
 from wsancvx.problem import PrimalProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass
+class Run:
+    """What one control step of either engine hands back, in global (not per-class) terms.
+
+    Attributes
+    ----------
+    u, grad
+        Outputs and ∇_u L at them without the bound multipliers (n_a); ``grad`` is None when
+        the engine does not keep it.
+    lam_hat
+        Normalised multipliers of the multi-actuator rows, by position in ``rows``.
+    counts
+        The ledger's (phase, counter, actuator) counts.
+    outer, inner, done, gap, viol
+        Per subsystem: iteration counts, whether it certified, its relative gap and
+        violation.
+    """
+
+    u: FloatArray
+    grad: FloatArray | None
+    lam_hat: FloatArray
+    counts: IntArray
+    outer: IntArray
+    inner: IntArray
+    done: BoolArray
+    gap: FloatArray
+    viol: FloatArray
+
+    @classmethod
+    def empty(cls, n_a: int, n_sub: int, n_rows: int) -> Run:
+        """Zeroed arrays for an engine to fill (no ``grad``)."""
+        return cls(u=np.zeros(n_a), grad=None, lam_hat=np.zeros(n_rows),
+                   counts=np.zeros((len(PHASES), len(COUNTERS), n_a), dtype=np.int64),
+                   outer=np.zeros(n_sub, dtype=np.int64),
+                   inner=np.zeros(n_sub, dtype=np.int64), done=np.zeros(n_sub, dtype=bool),
+                   gap=np.full(n_sub, np.inf), viol=np.full(n_sub, np.inf))
+
+
+def local_data(layout: Layout, problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
+    """q = B'c per actuator and c'c per subsystem (the constant of its control error)."""
+    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
+    valid = layout.state_label >= 0
+    cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
+                     minlength=layout.n_sub)
+    return q, np.asarray(cc, dtype=np.float64)
+
+
+def collect(layout: Layout, steps: list[ClassStep], rows: IntArray, n_a: int) -> Run:
+    """The per-class state of the NumPy engine gathered into a :class:`Run`."""
+    run = Run.empty(n_a, layout.n_sub, len(rows))
+    position = np.full(int(rows.max(initial=-1)) + 1, -1, dtype=np.int64)
+    position[rows] = np.arange(len(rows))
+    for step in steps:
+        real, sub = step.cls.real, step.cls.sub
+        run.u[step.cls.gidx[real]] = step.u[real]
+        run.lam_hat[position[step.row_index[step.rmask]]] = step.lam[step.rmask]
+        run.counts[:, :, step.cls.gidx[real]] += step.counters[:, :, real]
+        run.outer[sub], run.inner[sub], run.done[sub] = step.outer, step.inner, step.done
+        run.gap[sub], run.viol[sub] = step.gap, step.viol
+    return run
 
 
 def row_slots(layout: Layout, problem: PrimalProblem, rows: IntArray
@@ -59,10 +125,7 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     """
     lo, hi = (problem.u_min, problem.u_max) if raw else problem.box
     u0 = np.clip(u0, lo, hi)
-    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
-    valid = layout.state_label >= 0
-    cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
-                     minlength=layout.n_sub)
+    q, cc = local_data(layout, problem)
     sub_of_row, slot = row_slots(layout, problem, rows)
     rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
     if len(rows):
@@ -96,7 +159,7 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
             lo=slot_lo,
             hi=slot_hi,
             q=slot_q,
-            cc=np.asarray(cc[cls.sub], dtype=np.float64),
+            cc=cc[cls.sub],
             C=C,
             rmask=rmask,
             row_index=row_index,
@@ -106,26 +169,8 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     return steps
 
 
-def gather_u(layout: Layout, steps: list[ClassStep], n_a: int) -> FloatArray:
-    """The outputs of every actuator."""
-    u = np.zeros(n_a)
-    for step in steps:
-        real = step.cls.real
-        u[step.cls.gidx[real]] = step.u[real]
-    return u
-
-
-def gather_lam_hat(steps: list[ClassStep], m_all: int) -> FloatArray:
-    """Normalised multipliers of the multi-actuator rows, at their row index (others 0)."""
-    lam = np.zeros(m_all)
-    for step in steps:
-        mask = step.rmask
-        lam[step.row_index[mask]] = step.lam[mask]
-    return lam
-
-
-def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatArray
-                        ) -> tuple[FloatArray, FloatArray]:
+def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatArray,
+                        grad: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Multipliers of the constraints held as bounds: single-actuator rows and energy rows.
 
     The bound multiplier of an output resting on a bound is read off the Lagrangian gradient
@@ -137,11 +182,14 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     ----------
     lam_delay
         Multipliers of the delay rows in the original scaling, zero on single rows.
+    grad
+        ∇_u L at u with those multipliers and no bound multipliers, when the engine has it
+        (each actuator computed it in its last bundle); evaluated here otherwise.
     """
     lam_delay = lam_delay.copy()
     lam_energy = np.zeros(problem.n_a)
-    # ∇_u L with the iterated rows' multipliers and no energy multipliers yet
-    grad = problem.lagrangian_gradient(u, lam_energy, np.maximum(lam_delay, 0.0))
+    if grad is None:
+        grad = problem.lagrangian_gradient(u, lam_energy, np.maximum(lam_delay, 0.0))
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
     if problem.delay is not None and problem.delay.m:

@@ -30,7 +30,7 @@ from wsancvx.distributed.kernel import run_compiled
 from wsancvx.distributed.layout import Layout, LayoutCache
 from wsancvx.distributed.ledger import Ledger
 from wsancvx.distributed.paper import PaperEngine, PaperSettings
-from wsancvx.distributed.steps import gather_lam_hat, gather_u, prepare, recover_multipliers
+from wsancvx.distributed.steps import Run, collect, prepare, recover_multipliers
 from wsancvx.errors import ConfigError
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult, Status, certify
@@ -43,21 +43,13 @@ IntArray = NDArray[np.int64]
 ENGINES = ("compiled", "numpy")
 
 
-def _ledger(layout: Layout, steps: list[Any], n_a: int) -> Ledger:
-    """Collect the per-class counters of a run into one ledger."""
-    ledger = Ledger(n_a)
-    outer = np.zeros(layout.n_sub, dtype=np.int64)
-    inner = np.zeros(layout.n_sub, dtype=np.int64)
-    size = np.zeros(layout.n_sub, dtype=np.int64)
-    for step in steps:
-        real = step.cls.real
-        ledger.add_counts(step.cls.gidx[real], step.counters[:, :, real])
-        outer[step.cls.sub] = step.outer
-        inner[step.cls.sub] = step.inner
-        size[step.cls.sub] = step.cls.size
-    ledger.subsystem_outer = outer.tolist()
-    ledger.subsystem_inner = inner.tolist()
-    ledger.subsystem_size = size.tolist()
+def _ledger(layout: Layout, run: Run) -> Ledger:
+    """The ledger of a run (its counts, and each subsystem's size and iterations)."""
+    ledger = Ledger(len(run.u))
+    ledger.counts = run.counts
+    ledger.subsystem_outer = run.outer.tolist()
+    ledger.subsystem_inner = run.inner.tolist()
+    ledger.subsystem_size = np.bincount(layout.label, minlength=layout.n_sub).tolist()
     return ledger
 
 
@@ -145,36 +137,33 @@ class LDAMethod(Method):
         layout, rows, fresh = self._layouts.get(problem)
         warm = warm_start if self.warm else None
         lam_hat0 = self._start_multipliers(problem, rows, warm)
-        steps = prepare(layout, problem, rows, _start_u(problem, warm), lam_hat0)
-        engine = Engine(layout, steps, self.settings, self.channel)
-        if fresh:
-            engine.count_setup()
+        u0 = _start_u(problem, warm)
         setup = time.perf_counter() - start
         if self.compiled and self.channel.lossless:
-            run_compiled(steps, self.settings)
+            run = run_compiled(layout, problem, rows, u0, lam_hat0, self.settings, fresh)
         else:
-            engine.run()
-        u = gather_u(layout, steps, problem.n_a)
+            run = self._run_numpy(layout, problem, rows, u0, lam_hat0, fresh)
         lam_delay = np.zeros(problem.m_delay)
-        if problem.delay is not None and problem.delay.m:
-            lam_delay = gather_lam_hat(steps, problem.delay.m) / problem.delay.budget
-        lam_energy, lam_delay = recover_multipliers(problem, u, lam_delay)
+        if len(rows):
+            assert problem.delay is not None
+            lam_delay[rows] = run.lam_hat / problem.delay.budget[rows]
+        lam_energy, lam_delay = recover_multipliers(problem, run.u, lam_delay, run.grad)
         solve = time.perf_counter() - start - setup
-        ledger = _ledger(layout, steps, problem.n_a)
+        ledger = _ledger(layout, run)
         state = _state(problem, lam_delay)
         self._memory.update(zip(state["poi"], state["lam_hat"], strict=True))
-        certified = all(bool(np.all(s.done)) for s in steps)
-        gap = max((float(np.max(s.gap, initial=0.0)) for s in steps), default=0.0)
-        viol = max((float(np.max(s.viol, initial=0.0)) for s in steps), default=0.0)
-        pending = int(sum(int(np.sum(~s.done)) for s in steps))
+        certified = bool(np.all(run.done))
+        gap = float(np.max(run.gap, initial=0.0))
+        viol = float(np.max(run.viol, initial=0.0))
         message = (f"certified by the subsystems' heads: relative gap <= {gap:.1e}, "
                    f"violation <= {viol:.1e} in all {layout.n_sub} subsystems"
                    if certified else
-                   f"max_outer = {self.settings.max_outer} reached in {pending} of "
-                   f"{layout.n_sub} subsystems (gap {gap:.1e}, violation {viol:.1e})")
+                   f"max_outer = {self.settings.max_outer} reached in "
+                   f"{int(np.sum(~run.done))} of {layout.n_sub} subsystems "
+                   f"(gap {gap:.1e}, violation {viol:.1e})")
         return _from_ledger(
-            Status.OPTIMAL if certified else Status.ITERATION_LIMIT, u, lam_energy, lam_delay,
-            ledger, setup, solve, message,
+            Status.OPTIMAL if certified else Status.ITERATION_LIMIT, run.u, lam_energy,
+            lam_delay, ledger, setup, solve, message,
             extras={
                 "lda_state": state,
                 "subsystems": layout.n_sub,
@@ -187,6 +176,16 @@ class LDAMethod(Method):
                 },
             },
         )
+
+    def _run_numpy(self, layout: Layout, problem: PrimalProblem, rows: IntArray,
+                   u0: FloatArray, lam_hat0: FloatArray, fresh: bool) -> Run:
+        """The batched NumPy engine (the reference, and the engine of lossy links)."""
+        steps = prepare(layout, problem, rows, u0, lam_hat0)
+        engine = Engine(layout, steps, self.settings, self.channel)
+        if fresh:
+            engine.count_setup()
+        engine.run()
+        return collect(layout, steps, rows, problem.n_a)
 
     def _start_multipliers(self, problem: PrimalProblem, rows: IntArray,
                            warm: SolveResult | None) -> FloatArray:
@@ -243,8 +242,9 @@ class PaperLDAMethod(Method):
         setup = time.perf_counter() - start
         outcome = engine.run()
         solve = time.perf_counter() - start - setup
-        ledger = _ledger(layout, engine.steps, problem.n_a)
-        u, lam_energy, lam_delay = engine.gather()
+        run, lam_energy, lam_delay = engine.gather()
+        ledger = _ledger(layout, run)
+        u = run.u
         cert = certify(problem, u, lam_energy, lam_delay)
         if outcome == "diverged":
             status = Status.ERROR
