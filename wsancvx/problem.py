@@ -132,6 +132,11 @@ class DelayRows:
         np.cumsum(np.bincount(rows, minlength=self.m), out=indptr[1:])
         return indptr, cols.astype(np.int64), self.coef[rows, cols]
 
+    @cached_property
+    def row_nnz(self) -> NDArray[np.int64]:
+        """Number of actuators in each row."""
+        return np.diff(self.entries[0])
+
     def entries_of(self, rows: NDArray[np.int64]
                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
         """The entries of some rows: (position in ``rows``, column, value).
@@ -283,8 +288,8 @@ class PrimalProblem:
         lo = np.maximum(self.u_min, -self.energy_radius)
         hi = np.minimum(self.u_max, self.energy_radius)
         if self.delay is not None and self.delay.m:
-            indptr, cols, values = self.delay.entries
-            row = np.repeat(np.arange(self.delay.m), np.diff(indptr))
+            _, cols, values = self.delay.entries
+            row = np.repeat(np.arange(self.delay.m), self.delay.row_nnz)
             implied = np.zeros(self.n_a)
             np.maximum.at(implied, cols, values / self.delay.budget[row])
             lo = np.maximum(lo, np.sqrt(implied))
@@ -396,6 +401,12 @@ class PrimalProblem:
             scale = -2.0 / u**3
         return sparse.csr_matrix(self.delay.coef_csr.multiply(scale[None, :]))
 
+    @cached_property
+    def _violation_scales(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """1 / max(1, E_res), 1 / max(1, |u_min|), 1 / max(1, |u_max|)."""
+        return (1.0 / np.maximum(1.0, self.E_res), 1.0 / np.maximum(1.0, np.abs(self.u_min)),
+                1.0 / np.maximum(1.0, np.abs(self.u_max)))
+
     def violations(self, u: ArrayLike) -> dict[str, float]:
         """Largest relative violation of each constraint family.
 
@@ -403,17 +414,17 @@ class PrimalProblem:
         budget T_th - T_d, bounds relative to max(1, |bound|).
         """
         u = np.asarray(u, dtype=np.float64)
-        energy = np.maximum(self.energy_values(u), 0.0) / np.maximum(1.0, self.E_res)
-        lower = np.maximum(self.u_min - u, 0.0) / np.maximum(1.0, np.abs(self.u_min))
-        upper = np.maximum(u - self.u_max, 0.0) / np.maximum(1.0, np.abs(self.u_max))
+        energy_scale, lower_scale, upper_scale = self._violation_scales
+        # one product and one reduction per family: certificates call this every step
         out = {
-            "energy": float(energy.max(initial=0.0)),
-            "bounds": float(max(lower.max(initial=0.0), upper.max(initial=0.0))),
+            "energy": max(float((self.energy_values(u) * energy_scale).max(initial=0.0)), 0.0),
+            "bounds": max(float(((self.u_min - u) * lower_scale).max(initial=0.0)),
+                          float(((u - self.u_max) * upper_scale).max(initial=0.0)), 0.0),
             "delay": 0.0,
         }
         if self.delay is not None and self.delay.m:
-            delay = np.maximum(self.delay_values(u), 0.0) / self.delay.budget
-            out["delay"] = float(delay.max(initial=0.0))
+            relative = self.delay_terms(u) / self.delay.budget
+            out["delay"] = max(float(relative.max()) - 1.0, 0.0)
         return out
 
     def max_violation(self, u: ArrayLike) -> float:
@@ -435,13 +446,13 @@ class PrimalProblem:
     ) -> FloatArray:
         """∇_u L(u, λ)."""
         u = np.asarray(u, dtype=np.float64)
-        grad = self.gradient(u) + 2.0 * self.energy_weight * np.asarray(lam_energy) * u
+        grad = self.gradient(u) + (2.0 * self.energy_weight) * (np.asarray(lam_energy) * u)
         if self.delay is not None and self.delay.m:
-            # ∂g_T/∂u' λ = -2 (coef' λ)_j / u_j³, without forming the Jacobian
+            # ∂g_T/∂u' λ = -2 (coef' λ)_j / u_j³, without forming the Jacobian; actuators
+            # in no weighted row (u_j may be 0 there) get no term
             weights = np.asarray(self.delay.coef_op_T @ np.asarray(lam_delay, np.float64))
-            moving = weights.ravel() != 0
-            grad = grad.copy()
-            grad[moving] -= 2.0 * weights.ravel()[moving] / u[moving] ** 3
+            weights = weights.ravel()
+            np.subtract(grad, 2.0 * weights / np.where(weights != 0, u, 1.0) ** 3, out=grad)
         return np.asarray(grad)
 
     # ----------------------------------------------------------- feasibility

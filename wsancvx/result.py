@@ -189,11 +189,10 @@ def _active_bounds(
 def projected_residual(problem: PrimalProblem, u: FloatArray, grad: FloatArray) -> FloatArray:
     """The Lagrangian gradient with the sign-admissible bound multipliers removed."""
     at_lo, at_hi = _active_bounds(problem, u, 1e-7)
-    res = grad.copy()
-    res[at_lo] = np.minimum(grad[at_lo], 0.0)
-    res[at_hi] = np.maximum(grad[at_hi], 0.0)
-    res[at_lo & at_hi] = 0.0
-    return res
+    # at a lower bound only a negative gradient is a residual, at an upper one a positive
+    res = np.where(at_lo, np.minimum(grad, 0.0), grad)
+    res = np.where(at_hi, np.maximum(res, 0.0), res)
+    return np.where(at_lo & at_hi, 0.0, res)
 
 
 def estimate_multipliers(problem: PrimalProblem, u: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -273,10 +272,13 @@ def _certificate(
         inf = math.inf
         return Certificate(violation, inf, inf, inf, -inf, estimated)
     grad_L = problem.lagrangian_gradient(u, lam_e, lam_t)
-    stationarity = float(np.max(np.abs(projected_residual(problem, u, grad_L)), initial=0.0))
-    stationarity /= max(1.0, float(np.max(np.abs(problem.gradient(u)), initial=0.0)))
-    products = np.concatenate([lam_e * problem.energy_values(u), lam_t * problem.delay_values(u)])
-    complementarity = float(np.max(np.abs(products), initial=0.0)) / scale_J
+    stationarity = float(np.abs(projected_residual(problem, u, grad_L)).max(initial=0.0))
+    stationarity /= max(1.0, float(np.abs(problem.gradient(u)).max(initial=0.0)))
+    complementarity = float(np.abs(lam_e * problem.energy_values(u)).max(initial=0.0))
+    if problem.m_delay:
+        complementarity = max(complementarity,
+                              float(np.abs(lam_t * problem.delay_values(u)).max()))
+    complementarity /= scale_J
     lo, hi = problem.box
     lo = np.minimum(lo, u)  # the box must contain u for the linear bound to hold at u
     hi = np.maximum(hi, u)

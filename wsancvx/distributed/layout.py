@@ -109,7 +109,7 @@ def _multi_rows(problem: PrimalProblem) -> IntArray:
     """Delay rows with two or more actuators (single-actuator rows are local bounds)."""
     if problem.delay is None or not problem.delay.m:
         return np.zeros(0, dtype=np.int64)
-    return np.flatnonzero(np.diff(problem.delay.entries[0]) > 1).astype(np.int64)
+    return np.flatnonzero(problem.delay.row_nnz > 1).astype(np.int64)
 
 
 def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
@@ -213,15 +213,18 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
 
 
 def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
-    """Whether every given delay row lies inside one subsystem of the layout."""
+    """Whether every multi-actuator delay row lies inside one subsystem of the layout."""
     if not len(rows):
         return True
     assert problem.delay is not None
-    position, cols, _ = problem.delay.entries_of(rows)
+    indptr, cols, _ = problem.delay.entries
     labels = layout.label[cols]
-    # entries come row by row: each must share the subsystem of its row's first entry
-    first = np.searchsorted(position, np.arange(len(rows)))
-    return bool(np.all(labels == labels[first][position]))
+    # entries come row by row: each must share the subsystem of its row's first entry (a
+    # single-actuator row always fits, so checking every row is the same test)
+    lengths = problem.delay.row_nnz
+    nonempty = lengths > 0
+    first = labels[indptr[:-1][nonempty]]
+    return bool(np.array_equal(labels, np.repeat(first, lengths[nonempty])))
 
 
 class LayoutCache:

@@ -192,23 +192,27 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
         grad = problem.lagrangian_gradient(u, lam_energy, np.maximum(lam_delay, 0.0))
     lo, hi = problem.box
     width = np.maximum(1.0, hi - lo)
-    if problem.delay is not None and problem.delay.m:
+    # only outputs resting on a bound, pushed against it, carry a bound multiplier
+    at_lo = (u <= lo + 1e-9 * width) & (grad > 0)
+    at_hi = (u >= hi - 1e-9 * width) & (grad < 0)
+    if problem.delay is not None and problem.delay.m and at_lo.any():
         indptr, cols, values = problem.delay.entries
-        single = np.flatnonzero(np.diff(indptr) == 1)
+        single = np.flatnonzero(problem.delay.row_nnz == 1)
         if len(single):
             j = cols[indptr[single]]
             c_single = values[indptr[single]]
             implied = np.sqrt(c_single / problem.delay.budget[single])
-            pinned = (u[j] <= lo[j] + 1e-9 * width[j]) & (implied >= lo[j] * (1 - 1e-12))
-            pinned &= grad[j] > 0
+            pinned = np.flatnonzero(at_lo[j] & (implied >= lo[j] * (1 - 1e-12)))
             # ties: the first row that makes an actuator's bound takes its multiplier
-            _, first = np.unique(j[pinned], return_index=True)
-            r, a = single[pinned][first], j[pinned][first]
-            lam_delay[r] = grad[a] / (2.0 * c_single[pinned][first] / u[a] ** 3)
+            order = pinned[np.argsort(j[pinned], kind="stable")]
+            first = order[np.concatenate(([True], j[order][1:] != j[order][:-1]))]
+            r, a = single[first], j[first]
+            lam_delay[r] = grad[a] / (2.0 * c_single[first] / u[a] ** 3)
+    if not (at_lo.any() or at_hi.any()):
+        return lam_energy, lam_delay
     radius = problem.energy_radius
-    energy_made = (radius <= problem.u_max) & (u >= hi - 1e-9 * width) & (u > 0)
-    energy_made &= grad < 0
+    energy_made = (radius <= problem.u_max) & at_hi & (u > 0)
     lam_energy[energy_made] = -grad[energy_made] / (2.0 * problem.energy_weight * u[energy_made])
-    low_made = (-radius >= problem.u_min) & (u <= lo + 1e-9 * width) & (u < 0) & (grad > 0)
+    low_made = (-radius >= problem.u_min) & at_lo & (u < 0)
     lam_energy[low_made] = grad[low_made] / (-2.0 * problem.energy_weight * u[low_made])
     return lam_energy, lam_delay
