@@ -124,6 +124,64 @@ def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: Float
 
 
 @njit(cache=True)
+def _matvec(M: FloatArray, x: FloatArray) -> FloatArray:
+    """M x as a loop (numba's ``@`` calls BLAS, whose call overhead dwarfs these sizes)."""
+    out = np.zeros(M.shape[0])
+    for r in range(M.shape[0]):
+        for c in range(M.shape[1]):
+            out[r] += M[r, c] * x[c]
+    return out
+
+
+@njit(cache=True)
+def _dot(a: FloatArray, b: FloatArray) -> float:
+    """a'b as a loop (see :func:`_matvec`)."""
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i]
+    return total
+
+
+@njit(cache=True)
+def _solve(M: FloatArray, rhs: FloatArray) -> FloatArray:
+    """M X = rhs by LU with partial pivoting (LAPACK's gesv), for rhs of shape (n, c).
+
+    The systems here have a subsystem's few actuators or rows; written out, a solve costs
+    tens of nanoseconds, where a call into LAPACK from compiled code costs ~0.4 µs, most of
+    a dual step.
+    """
+    n = M.shape[0]
+    A = M.copy()
+    X = rhs.copy()
+    for i in range(n):
+        p = i
+        for r in range(i + 1, n):
+            if abs(A[r, i]) > abs(A[p, i]):
+                p = r
+        if p != i:
+            for c in range(n):
+                A[i, c], A[p, c] = A[p, c], A[i, c]
+            for c in range(X.shape[1]):
+                X[i, c], X[p, c] = X[p, c], X[i, c]
+        if A[i, i] == 0.0:
+            raise ZeroDivisionError("singular matrix in a dual step")
+        for r in range(i + 1, n):
+            f = A[r, i] / A[i, i]
+            if f != 0.0:
+                for c in range(i + 1, n):
+                    A[r, c] -= f * A[i, c]
+                for c in range(X.shape[1]):
+                    X[r, c] -= f * X[i, c]
+    for i in range(n - 1, -1, -1):
+        for c in range(X.shape[1]):
+            v = X[i, c]
+            for j in range(i + 1, n):
+                v -= A[i, j] * X[j, c]
+            X[i, c] = v / A[i, i]
+    return X
+
+
+@njit(cache=True)
 def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatArray:
     """max g'd - ½ d'Qd subject to d >= lb, by active sets (``dual.nnqp``, one subsystem)."""
     m = g.shape[0]
@@ -144,12 +202,12 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatA
                     rhs[i] -= Q[i, c] * lb[c]
                 else:
                     Qt[i, c] = Q[i, c]
-        d = np.asarray(np.linalg.solve(Qt, rhs), dtype=np.float64)
+        d = _solve(Qt, rhs.reshape(m, 1))[:, 0]
         below = ~bound & (d < lb - tiny)
         if np.any(below):
             bound |= below
             continue
-        release = bound & ((g - Q @ d) > tiny)
+        release = bound & ((g - _matvec(Q, d)) > tiny)
         if not np.any(release):
             break
         bound &= ~release
@@ -188,7 +246,7 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
             for r in range(m):
                 rhs[a, r] = jac[r, idx[a]]
             rhs[a, m] = grad[idx[a]]
-        X = np.linalg.solve(H, rhs)
+        X = _solve(H, rhs)
         for r in range(m):
             for a in range(f):
                 for c in range(m + 1):
@@ -263,7 +321,7 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
         for c in range(m):
             for j in range(k):
                 Q[r, c] += aw[r, j] * aw[c, j]
-    gq = np.where(ok, aw @ rhs, 0.0)
+    gq = np.where(ok, _matvec(aw, rhs), 0.0)
     ridge = 1e-12 * max(0.0, np.max(np.diag(Q))) + 1e-300
     for r in range(m):
         Q[r, r] += ridge if ok[r] else 1.0
@@ -308,8 +366,8 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     if np.any(release):
         M, d = _model(P, terms, jac, curv, grad, g, lam, free | release, reg)
         rate = _rate(jac, d)
-    gd = float(g @ d)
-    dMd = float(d @ (M @ d))
+    gd = _dot(g, d)
+    dMd = _dot(d, _matvec(M, d))
     flat = dMd < 1e-3 * rho * np.sum(dreg * d * d)
     t_model = gd / dMd if dMd > 0 else np.inf
     t_proj = np.inf

@@ -30,7 +30,8 @@ from wsancvx.distributed.kernel import run_compiled
 from wsancvx.distributed.layout import Layout, LayoutCache
 from wsancvx.distributed.ledger import Ledger
 from wsancvx.distributed.paper import PaperEngine, PaperSettings
-from wsancvx.distributed.steps import Run, collect, prepare, recover_multipliers
+from wsancvx.distributed.recovery import recover_multipliers
+from wsancvx.distributed.steps import Run, collect, prepare
 from wsancvx.errors import ConfigError
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult, Status, certify
