@@ -274,15 +274,20 @@ def _certificate(
     grad_L = problem.lagrangian_gradient(u, lam_e, lam_t)
     stationarity = float(np.abs(projected_residual(problem, u, grad_L)).max(initial=0.0))
     stationarity /= max(1.0, float(np.abs(problem.gradient(u)).max(initial=0.0)))
-    complementarity = float(np.abs(lam_e * problem.energy_values(u)).max(initial=0.0))
+    # L(u, λ) and the complementarity products share the constraint values
+    energy_products = lam_e * problem.energy_values(u)
+    lagrangian = J + float(energy_products.sum())
+    complementarity = float(np.abs(energy_products).max(initial=0.0))
     if problem.m_delay:
-        complementarity = max(complementarity,
-                              float(np.abs(lam_t * problem.delay_values(u)).max()))
+        active = lam_t > 0
+        delay_products = lam_t[active] * problem.delay_values(u)[active]
+        lagrangian += float(delay_products.sum())
+        complementarity = max(complementarity, float(np.abs(delay_products).max(initial=0.0)))
     complementarity /= scale_J
     lo, hi = problem.box
     lo = np.minimum(lo, u)  # the box must contain u for the linear bound to hold at u
     hi = np.maximum(hi, u)
-    frank_wolfe = float(np.sum(np.maximum(grad_L * (u - lo), grad_L * (u - hi))))
-    lower = problem.lagrangian(u, lam_e, lam_t) - max(frank_wolfe, 0.0)
+    frank_wolfe = float(np.maximum(grad_L * (u - lo), grad_L * (u - hi)).sum())
+    lower = lagrangian - max(frank_wolfe, 0.0)
     gap = max(J - lower, 0.0) / scale_J
     return Certificate(violation, stationarity, complementarity, gap, lower, estimated)

@@ -188,29 +188,39 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int) -> FloatA
     d = lb.copy()
     if m == 0:
         return d
-    bound = (lb >= 0) & (g <= 0)
-    tiny = 1e-13 * max(1.0, np.max(np.abs(g)))
+    bound = np.empty(m, dtype=np.bool_)
+    g_max = 1.0
+    for i in range(m):
+        bound[i] = lb[i] >= 0 and g[i] <= 0
+        g_max = max(g_max, abs(g[i]))
+    tiny = 1e-13 * g_max
+    Qt, rhs = np.empty((m, m)), np.empty((m, 1))
     for _ in range(max_iter):
-        Qt = np.eye(m)
-        rhs = lb.copy()
+        # the free rows of Q with the bound components moved to the right-hand side
         for i in range(m):
+            Qt[i, :] = 0.0
             if bound[i]:
+                Qt[i, i], rhs[i, 0] = 1.0, lb[i]
                 continue
-            rhs[i] = g[i]
+            rhs[i, 0] = g[i]
             for c in range(m):
                 if bound[c]:
-                    rhs[i] -= Q[i, c] * lb[c]
+                    rhs[i, 0] -= Q[i, c] * lb[c]
                 else:
                     Qt[i, c] = Q[i, c]
-        d = _solve(Qt, rhs.reshape(m, 1))[:, 0]
-        below = ~bound & (d < lb - tiny)
-        if np.any(below):
-            bound |= below
+        d = _solve(Qt, rhs)[:, 0]
+        below = False
+        for i in range(m):
+            if not bound[i] and d[i] < lb[i] - tiny:
+                bound[i] = below = True
+        if below:
             continue
-        release = bound & ((g - _matvec(Q, d)) > tiny)
-        if not np.any(release):
+        released = False
+        for i in range(m):
+            if bound[i] and g[i] - _dot(Q[i], d) > tiny:
+                bound[i], released = False, True
+        if not released:
             break
-        bound &= ~release
     return np.maximum(d, lb)
 
 
@@ -262,7 +272,10 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
             rhs_d[r] = V * (ratio * ratio - 1.0) * 0.5 - offset[r]
         else:
             rhs_d[r] = g[r] - offset[r]
-    return M, _nnqp(M + np.diag(reg), rhs_d, -lam, 2 * m + 3)
+    regularised = M.copy()
+    for r in range(m):
+        regularised[r, r] += reg[r]
+    return M, _nnqp(regularised, rhs_d, -lam, 2 * m + 3)
 
 
 @njit(cache=True)
@@ -273,8 +286,11 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     m, k = C.shape
     ok = np.zeros(m, dtype=np.bool_)
     est = np.zeros(m)
-    if not np.any((lam <= 0) & (g > 0)):
-        return est, ok
+    for r in range(m):
+        if lam[r] <= 0 and g[r] > 0:
+            break
+    else:
+        return est, ok  # no violated row at λ = 0
     movable = status != 1
     scale_r = np.ones(m)
     for r in range(m):
@@ -358,17 +374,23 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
         dreg[r] = max(dreg[r], 1e-300)
     reg = rho * dreg
     free = status == 0
-    pinned = ~free
     M, d = _model(P, terms, jac, curv, grad, g, lam, free, reg)
     rate = _rate(jac, d)
-    release = pinned & (((status == -1) & (grad + rate < 0)) |
-                        ((status == 1) & (grad + rate > 0)))
-    if np.any(release):
-        M, d = _model(P, terms, jac, curv, grad, g, lam, free | release, reg)
+    # pinned outputs whose gradient the step would turn around move in the model as well
+    moving = free.copy()
+    for j in range(k):
+        if (status[j] == -1 and grad[j] + rate[j] < 0) or \
+                (status[j] == 1 and grad[j] + rate[j] > 0):
+            moving[j] = True
+    if not np.array_equal(moving, free):
+        M, d = _model(P, terms, jac, curv, grad, g, lam, moving, reg)
         rate = _rate(jac, d)
     gd = _dot(g, d)
     dMd = _dot(d, _matvec(M, d))
-    flat = dMd < 1e-3 * rho * np.sum(dreg * d * d)
+    curvature_floor = 0.0
+    for r in range(m):
+        curvature_floor += dreg[r] * d[r] * d[r]
+    flat = dMd < 1e-3 * rho * curvature_floor
     t_model = gd / dMd if dMd > 0 else np.inf
     t_proj = np.inf
     for r in range(m):
@@ -382,10 +404,14 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     t = 1.0
     if extend and flat and t_break > 0 and gd > 0:
         t = min(max(min(t_model, t_break, t_proj), 0.0), 1e8)
-    new = np.maximum(lam + t * d, 0.0)
-    est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g)
+    new = np.empty(m)
+    for r in range(m):
+        new[r] = max(lam[r] + t * d[r], 0.0)
     if extend:
-        new = np.where(entering, np.maximum(new, est), new)
+        est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g)
+        for r in range(m):
+            if entering[r]:
+                new[r] = max(new[r], est[r])
     return new
 
 
