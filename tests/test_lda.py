@@ -9,7 +9,7 @@ import pytest
 
 from wsancvx.builder import first_step_problem, relax_infeasible_rows
 from wsancvx.cli import main
-from wsancvx.problem import DelayRows
+from wsancvx.problem import DelayRows, PrimalProblem
 from wsancvx.reference import reference_problems
 from wsancvx.result import Status
 from wsancvx.scenario import build_scenario, preset
@@ -66,6 +66,25 @@ def test_scaled_300_matches_clarabel(clarabel):
     result = make_method("lda").solve(problem)
     _assert_matches(result, clarabel.solve(problem))
     assert result.extras["subsystems"] > 100  # a batched network, not one block
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_row_joining_two_subsystems_merges_them(clarabel, engine):
+    # Two POIs, each heated by its own two actuators (two subsystems of the topology); one
+    # hand-made delay row needs actuators of both, so the layout must join them.
+    B = np.array([[0.8, 0.5, 0.0, 0.0], [0.0, 0.0, 0.6, 0.9]])
+    coef = np.array([[0.0, 2.0, 3.0, 0.0], [0.0, 0.0, 1.0, 1.5]])
+    delay = DelayRows(coef=coef, T_th=np.array([1.1, 3.0]), T_d=0.5, poi=np.array([0, 1]))
+    problem = PrimalProblem(A=np.eye(2), B=B, x_hat=np.zeros(2), x_star=np.array([5.0, 4.0]),
+                            alpha=0.05, dt=1.0, k_p=1.0, u_min=np.zeros(4),
+                            u_max=np.full(4, 6.0), E_res=np.full(4, 50.0), delay=delay)
+    alone = make_method("lda", engine=engine).solve(problem.without_delay())
+    joined = make_method("lda", engine=engine).solve(problem)
+    assert alone.extras["subsystems"] == 2
+    assert joined.extras["subsystems"] == 1 and joined.extras["layout_built"]
+    assert joined.extras["ledger"]["subsystems"]["size"] == [4]
+    _assert_matches(joined, clarabel.solve(problem))
+    assert joined.lam_delay[0] > 0  # the joining row is active: the merge mattered
 
 
 def test_infeasible_instance_is_reported_without_iterating():

@@ -366,7 +366,8 @@ class Engine:
         with np.errstate(divide="ignore", invalid="ignore"):
             t_model = np.where(dMd > 0, gd / dMd, np.inf)
             neg = d < 0
-            t_proj = np.min(np.where(neg, -lb / np.where(neg, -d, 1.0), np.inf), axis=1)
+            t_proj = np.min(np.where(neg, -lb / np.where(neg, -d, 1.0), np.inf), axis=1,
+                            initial=np.inf)
             tb = np.where((status == 1) & cls.real & (rate > 0), -grad / rate, np.inf)
             tb = np.minimum(tb, np.where((status == -1) & (rate < 0), -grad / rate, np.inf))
         t_break = np.min(tb, axis=1) * (1.0 + BREAK_OVERSHOOT)

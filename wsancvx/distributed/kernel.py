@@ -20,7 +20,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import BREAK_OVERSHOOT, BUNDLE_FIXED_FLOATS, RATIO_CAP, Settings
-from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.layout import Layout, RowGroups
 from wsancvx.distributed.steps import Run, local_data
 from wsancvx.problem import PrimalProblem
 
@@ -500,24 +500,6 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
 
 
 @njit(cache=True)
-def _rows_by_subsystem(label: IntArray, indptr: IntArray, cols: IntArray, rows: IntArray,
-                       n_sub: int) -> tuple[IntArray, IntArray]:
-    """CSR of the multi-actuator rows by subsystem: positions in ``rows``, ascending."""
-    ptr = np.zeros(n_sub + 1, dtype=np.int64)
-    for pos in range(rows.shape[0]):
-        ptr[label[cols[indptr[rows[pos]]]] + 1] += 1
-    for s in range(n_sub):
-        ptr[s + 1] += ptr[s]
-    fill = ptr[:-1].copy()
-    order = np.empty(rows.shape[0], dtype=np.int64)
-    for pos in range(rows.shape[0]):
-        s = label[cols[indptr[rows[pos]]]]
-        order[fill[s]] = pos
-        fill[s] += 1
-    return ptr, order
-
-
-@njit(cache=True)
 def _count_setup(cnt: IntArray, idx: IntArray, col_nnz: IntArray) -> None:
     """The set-up exchange: each actuator sends its column of B to its k - 1 peers."""
     k = idx.shape[0]
@@ -586,13 +568,13 @@ def settings_vector(settings: Settings) -> FloatArray:
                      settings.newton_steps], dtype=np.float64)
 
 
-def run_compiled(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArray,
+def run_compiled(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: FloatArray,
                  lam_hat0: FloatArray, settings: Settings, setup: bool) -> Run:
     """One control step on lossless links, every size class compiled.
 
     Parameters
     ----------
-    layout, problem, rows
+    layout, problem, groups
         The batched subsystems, the instance and its multi-actuator delay rows.
     u0, lam_hat0
         Warm start: outputs (n_a; clipped into the box) and normalised multipliers of
@@ -603,6 +585,7 @@ def run_compiled(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: Flo
     lo, hi = problem.box
     q, cc = local_data(layout, problem)
     n_a, n_sub = problem.n_a, layout.n_sub
+    rows = groups.rows
     if len(rows):
         assert problem.delay is not None
         indptr, cols, values = problem.delay.entries
@@ -610,14 +593,13 @@ def run_compiled(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: Flo
     else:
         indptr, cols = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
         values, budget = np.zeros(0), np.zeros(0)
-    row_ptr, row_order = _rows_by_subsystem(layout.label, indptr, cols, rows, n_sub)
     run = Run.empty(n_a, n_sub, len(rows))
     grad = run.grad = np.zeros(n_a)
     vector = settings_vector(settings)
     start = np.clip(u0, lo, hi)
     for cls in layout.classes:
         run_class(cls.P, cls.D, cls.gidx, cls.size, cls.sub, cls.col_nnz, layout.act_local,
-                  lo, hi, q, cc, row_ptr, row_order, rows, indptr, cols, values, budget,
+                  lo, hi, q, cc, groups.ptr, groups.order, rows, indptr, cols, values, budget,
                   lam_hat0, start, vector, setup, run.u, run.lam_hat, grad, run.counts,
                   run.outer, run.inner, run.done, run.gap, run.viol)
     return run

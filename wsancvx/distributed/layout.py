@@ -20,6 +20,7 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
@@ -105,11 +106,65 @@ class Layout:
     n_sub: int
 
 
-def _multi_rows(problem: PrimalProblem) -> IntArray:
-    """Delay rows with two or more actuators (single-actuator rows are local bounds)."""
+@dataclass(frozen=True)
+class RowGroups:
+    """The multi-actuator delay rows of one instance, grouped by subsystem.
+
+    Single-actuator rows are local bounds (:attr:`PrimalProblem.box`) and are not iterated.
+
+    Attributes
+    ----------
+    rows
+        Indices of the delay rows with two or more actuators, ascending.
+    ptr, order
+        Subsystem s iterates the rows ``rows[order[ptr[s]:ptr[s + 1]]]`` (ascending).
+    """
+
+    rows: IntArray
+    ptr: IntArray
+    order: IntArray
+
+
+@njit(cache=True)
+def _group_rows(label: IntArray, indptr: IntArray, cols: IntArray, n_sub: int
+                ) -> tuple[IntArray, IntArray, IntArray, bool]:
+    """Multi-actuator rows, grouped by the subsystem of their first actuator; whether each
+    row lies inside that subsystem (one pass over the CSR entries)."""
+    m = indptr.shape[0] - 1
+    n_rows = 0
+    for r in range(m):
+        n_rows += indptr[r + 1] - indptr[r] > 1
+    rows = np.empty(n_rows, dtype=np.int64)
+    ptr = np.zeros(n_sub + 1, dtype=np.int64)
+    fits = True
+    n_rows = 0
+    for r in range(m):
+        if indptr[r + 1] - indptr[r] > 1:
+            rows[n_rows] = r
+            n_rows += 1
+            s = label[cols[indptr[r]]]
+            ptr[s + 1] += 1
+            for e in range(indptr[r] + 1, indptr[r + 1]):
+                fits = fits and label[cols[e]] == s
+    for s in range(n_sub):
+        ptr[s + 1] += ptr[s]
+    fill = ptr[:-1].copy()
+    order = np.empty(n_rows, dtype=np.int64)
+    for pos in range(n_rows):
+        s = label[cols[indptr[rows[pos]]]]
+        order[fill[s]] = pos
+        fill[s] += 1
+    return rows, ptr, order, fits
+
+
+def group_rows(layout: Layout, problem: PrimalProblem) -> tuple[RowGroups, bool]:
+    """The instance's multi-actuator rows grouped on the layout; whether they all fit in it."""
     if problem.delay is None or not problem.delay.m:
-        return np.zeros(0, dtype=np.int64)
-    return np.flatnonzero(problem.delay.row_nnz > 1).astype(np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        return RowGroups(empty, np.zeros(layout.n_sub + 1, dtype=np.int64), empty), True
+    indptr, cols, _ = problem.delay.entries
+    rows, ptr, order, fits = _group_rows(layout.label, indptr, cols, layout.n_sub)
+    return RowGroups(rows, ptr, order), fits
 
 
 def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
@@ -212,21 +267,6 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
                   n_sub)
 
 
-def rows_fit(layout: Layout, problem: PrimalProblem, rows: IntArray) -> bool:
-    """Whether every multi-actuator delay row lies inside one subsystem of the layout."""
-    if not len(rows):
-        return True
-    assert problem.delay is not None
-    indptr, cols, _ = problem.delay.entries
-    labels = layout.label[cols]
-    # entries come row by row: each must share the subsystem of its row's first entry (a
-    # single-actuator row always fits, so checking every row is the same test)
-    lengths = problem.delay.row_nnz
-    nonempty = lengths > 0
-    first = labels[indptr[:-1][nonempty]]
-    return bool(np.array_equal(labels, np.repeat(first, lengths[nonempty])))
-
-
 class LayoutCache:
     """Layouts by topology; a new entry means the set-up exchange has to happen again."""
 
@@ -246,22 +286,24 @@ class LayoutCache:
         self._last = (problem.A, problem.B, weight, key)
         return key
 
-    def get(self, problem: PrimalProblem) -> tuple[Layout, IntArray, bool]:
+    def get(self, problem: PrimalProblem) -> tuple[Layout, RowGroups, bool]:
         """The layout for this instance, its multi-actuator rows, and whether it is new."""
-        rows = _multi_rows(problem)
         key = self._key(problem)
         layout = self._layouts.get(key)
         fresh = layout is None
         if layout is None:
             layout = build_layout(problem, np.zeros(0, dtype=np.int64), key)
             self._layouts[key] = layout
-        if rows_fit(layout, problem, rows):
-            return layout, rows, fresh
+        groups, fits = group_rows(layout, problem)
+        if fits:
+            return layout, groups, fresh
         # Rows that join subsystems of the topology (only hand-made instances do that).
-        key = structure_key(problem, rows)
+        key = structure_key(problem, groups.rows)
         merged = self._layouts.get(key)
         if merged is None:
-            merged = build_layout(problem, rows, key)
+            merged = build_layout(problem, groups.rows, key)
             self._layouts[key] = merged
             fresh = True
-        return merged, rows, fresh
+        groups, fits = group_rows(merged, problem)
+        assert fits, "a layout built with the rows holds them"
+        return merged, groups, fresh

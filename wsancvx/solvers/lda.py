@@ -135,13 +135,14 @@ class LDAMethod(Method):
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         start = time.perf_counter()
-        layout, rows, fresh = self._layouts.get(problem)
+        layout, groups, fresh = self._layouts.get(problem)
+        rows = groups.rows
         warm = warm_start if self.warm else None
         lam_hat0 = self._start_multipliers(problem, rows, warm)
         u0 = _start_u(problem, warm)
         setup = time.perf_counter() - start
         if self.compiled and self.channel.lossless:
-            run = run_compiled(layout, problem, rows, u0, lam_hat0, self.settings, fresh)
+            run = run_compiled(layout, problem, groups, u0, lam_hat0, self.settings, fresh)
         else:
             run = self._run_numpy(layout, problem, rows, u0, lam_hat0, fresh)
         lam_delay = np.zeros(problem.m_delay)
