@@ -137,6 +137,11 @@ class DelayRows:
         """Number of actuators in each row."""
         return np.diff(self.entries[0])
 
+    @cached_property
+    def entry_rows(self) -> NDArray[np.int64]:
+        """The row of each entry of :attr:`entries`."""
+        return np.repeat(np.arange(self.m, dtype=np.int64), self.row_nnz)
+
     def entries_of(self, rows: NDArray[np.int64]
                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
         """The entries of some rows: (position in ``rows``, column, value).
@@ -289,9 +294,8 @@ class PrimalProblem:
         hi = np.minimum(self.u_max, self.energy_radius)
         if self.delay is not None and self.delay.m:
             _, cols, values = self.delay.entries
-            row = np.repeat(np.arange(self.delay.m), self.delay.row_nnz)
             implied = np.zeros(self.n_a)
-            np.maximum.at(implied, cols, values / self.delay.budget[row])
+            np.maximum.at(implied, cols, values / self.delay.budget[self.delay.entry_rows])
             lo = np.maximum(lo, np.sqrt(implied))
         return lo, hi
 
@@ -383,15 +387,12 @@ class PrimalProblem:
 
     def _delay_terms(self, u: FloatArray) -> FloatArray:
         assert self.delay is not None
-        positive = u > 0
-        coef = self.delay.coef_op
-        inverse_sq = np.where(positive, 1.0 / np.where(positive, u, 1.0) ** 2, 0.0)
-        out = np.asarray(coef @ inverse_sq).ravel()
-        if not positive.all():
-            # Any term with coef > 0 at u_j <= 0 is infinite.
-            blocked = np.asarray(coef @ (~positive).astype(float)).ravel() > 0
-            out[blocked] = np.inf
-        return out
+        _, cols, values = self.delay.entries
+        u_entry = u[cols]
+        # entries are the positive coefficients, so a term at u_j <= 0 is coef / 0 = inf
+        with np.errstate(divide="ignore"):
+            terms = values / np.where(u_entry > 0, u_entry, 0.0) ** 2
+        return np.bincount(self.delay.entry_rows, terms, minlength=self.delay.m)
 
     def delay_jacobian(self, u: ArrayLike) -> sparse.csr_matrix:
         """∂g_T/∂u = -2 coef_ij / u_j³ (sparse, m × n_a)."""
@@ -468,7 +469,7 @@ class PrimalProblem:
         bad_actuators = np.flatnonzero(lower > u_cap + 1e-12 * np.maximum(1.0, np.abs(u_cap)))
         if self.delay is not None and self.delay.m:
             slack = self.delay.budget - self.delay_terms(u_cap)
-            bad_rows = [int(self.delay.poi[i]) for i in np.flatnonzero(~(slack >= 0))]
+            bad_rows = self.delay.poi[~(slack >= 0)].tolist()
         else:
             slack = np.zeros(0)
             bad_rows = []

@@ -94,6 +94,10 @@ class Layout:
         Where each actuator sits: class, position in the class, slot.
     n_sub
         Number of subsystems κ (with at least one actuator).
+    sizes
+        |𝒜_i| of each subsystem (n_sub).
+    n_jacobi
+        How many subsystems use the exact (Jacobi) inner model; the others majorise.
     """
 
     key: str
@@ -104,6 +108,8 @@ class Layout:
     act_spos: IntArray
     act_local: IntArray
     n_sub: int
+    sizes: IntArray
+    n_jacobi: int
 
 
 @dataclass(frozen=True)
@@ -264,7 +270,7 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
                                  counts[subs].astype(np.int64), P, D, jacobi,
                                  col_nnz.astype(np.int64)))
     return Layout(key, label, state_label, tuple(classes), act_class, act_spos, act_local,
-                  n_sub)
+                  n_sub, counts.astype(np.int64), sum(int(c.jacobi.sum()) for c in classes))
 
 
 class LayoutCache:

@@ -50,7 +50,7 @@ def _ledger(layout: Layout, run: Run) -> Ledger:
     ledger.counts = run.counts
     ledger.subsystem_outer = run.outer.tolist()
     ledger.subsystem_inner = run.inner.tolist()
-    ledger.subsystem_size = np.bincount(layout.label, minlength=layout.n_sub).tolist()
+    ledger.subsystem_size = layout.sizes.tolist()
     return ledger
 
 
@@ -172,10 +172,8 @@ class LDAMethod(Method):
                 "multi_rows": len(rows),
                 "loss": self.channel.loss,
                 "layout_built": fresh,
-                "inner_model": {
-                    "jacobi": int(sum(int(c.jacobi.sum()) for c in layout.classes)),
-                    "majorise": int(sum(int((~c.jacobi).sum()) for c in layout.classes)),
-                },
+                "inner_model": {"jacobi": layout.n_jacobi,
+                                "majorise": layout.n_sub - layout.n_jacobi},
             },
         )
 
