@@ -392,7 +392,8 @@ class PrimalProblem:
         # entries are the positive coefficients, so a term at u_j <= 0 is coef / 0 = inf
         with np.errstate(divide="ignore"):
             terms = values / np.where(u_entry > 0, u_entry, 0.0) ** 2
-        return np.bincount(self.delay.entry_rows, terms, minlength=self.delay.m)
+        return np.bincount(self.delay.entry_rows, terms, minlength=self.delay.m).astype(
+            np.float64, copy=False)
 
     def delay_jacobian(self, u: ArrayLike) -> sparse.csr_matrix:
         """∂g_T/∂u = -2 coef_ij / u_j³ (sparse, m × n_a)."""
