@@ -127,10 +127,13 @@ class DelayRows:
 
         Columns ascend within a row, so ``columns[indptr[i]]`` is row i's first actuator.
         """
-        rows, cols = np.nonzero(self.coef > 0)
+        flat = self.coef.ravel()
+        # one scan of the dense rows; 1-D nonzero is ~3x faster than 2-D at 2449 x 3000
+        positions = np.flatnonzero(flat > 0)
+        rows, cols = np.divmod(positions, self.coef.shape[1])
         indptr = np.zeros(self.m + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=self.m), out=indptr[1:])
-        return indptr, cols.astype(np.int64), self.coef[rows, cols]
+        return indptr, cols.astype(np.int64), flat[positions]
 
     @cached_property
     def row_nnz(self) -> NDArray[np.int64]:
