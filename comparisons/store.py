@@ -2,7 +2,9 @@
 
 A *cell* is the unit of work of a suite: a function named ``"module:function"`` called with
 JSON-able keyword arguments, returning a list of rows (dicts). A cell's identity is a hash of
-its suite, function and arguments; its rows are cached as one JSON file written through a
+its suite, function and arguments and of the code version (the sources of ``wsancvx`` and
+``comparisons``), so a change to a method recomputes its cells instead of reusing rows of
+the old code; its rows are cached as one JSON file written through a
 temporary file and a rename, so a run that is interrupted keeps every cell it finished and a
 rerun computes only the missing ones. Every row carries the environment it was computed in
 (package and solver versions, CPU, BLAS, git commit) and the cell's seed where it has one.
@@ -52,10 +54,27 @@ class Cell:
 
     @property
     def id(self) -> str:
-        """Stable identifier (hash of suite, function and arguments)."""
-        text = json.dumps({"suite": self.suite, "func": self.func, "args": self.args},
-                          sort_keys=True, default=str)
+        """Stable identifier (hash of suite, function, arguments and :func:`code_version`)."""
+        text = json.dumps({"suite": self.suite, "func": self.func, "args": self.args,
+                           "code": code_version()}, sort_keys=True, default=str)
         return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+@cache
+def code_version() -> str:
+    """Hash of the Python sources of ``wsancvx`` and ``comparisons`` (paths and contents).
+
+    Unlike the git commit it ignores documentation and uncommitted-but-equal files, and it
+    sees uncommitted edits; the workers of a Dask run compute it from their own checkout.
+    """
+    import wsancvx
+
+    digest = hashlib.sha1()
+    for package in (Path(wsancvx.__file__).parent, Path(__file__).resolve().parent):
+        for path in sorted(package.rglob("*.py")):
+            digest.update(f"{package.name}/{path.relative_to(package)}".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def run_cell(func: str, args: dict[str, Any]) -> list[Row]:
@@ -77,7 +96,7 @@ def environment() -> dict[str, str]:
     """Versions, CPU, BLAS and git commit of this process (cached)."""
     env = {"python": platform.python_version(), "platform": platform.platform(),
            "cpu": _cpu_name(), "cores": str(os.cpu_count()), "blas": _blas(),
-           "git_commit": _git_commit()}
+           "git_commit": _git_commit(), "code_version": code_version()}
     for package in PACKAGES:
         try:
             env[f"version_{package}"] = metadata.version(package)

@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 
 from comparisons import executors
+from comparisons import store as store_module
 from comparisons.executors import run_cells
 from comparisons.store import Cell, ResultStore
 from comparisons.suites import gap, load_suite, shifted_geometric_mean
@@ -246,6 +247,16 @@ def _assert_same_table(left: list, right: list) -> None:
     us_b = [np.asarray(u if u is not None else []) for u in b["u"]]
     for x, y in zip(us_a, us_b, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+
+
+def test_cell_ids_follow_the_code_version(monkeypatch: pytest.MonkeyPatch) -> None:
+    cell = Cell("demo", "harness_helper:slow", {"i": 1})
+    current = cell.id
+    assert current == Cell("demo", "harness_helper:slow", {"i": 1}).id
+    assert current != Cell("demo", "harness_helper:slow", {"i": 2}).id
+    assert len(store_module.code_version()) == 12
+    monkeypatch.setattr(store_module, "code_version", lambda: "edited-code")
+    assert cell.id != current  # the same cell under other code is another cache entry
 
 
 # ------------------------------------------------------------------ atomic writes

@@ -9,8 +9,13 @@ only waits for the others. The NumPy engine remains the reference (and the only 
 lossy links); ``tests/test_lda_kernel.py`` checks that the two agree on outputs,
 multipliers, iteration counts and every ledger counter.
 
-Ledger counters are incremented where the messages are sent, per actuator, in one int64
-array per subsystem slot (inner then outer phase, the ledger's four counters each).
+Each subsystem gathers what its actuators hold straight from the instance's arrays (bounds,
+q = B'c, the CSR entries of its rows, the warm start) and writes its outputs, ∇_u L,
+multipliers and ledger counts back into global arrays (a :class:`~wsancvx.distributed.steps.Run`),
+so a control step has no per-class scatter or gather in Python. Ledger counters are
+incremented where the messages are sent, per actuator (inner then outer phase, the ledger's
+four counters each). Small dense solves and products are written out as loops: from compiled
+code a LAPACK or BLAS call costs ~0.4 µs, more than the arithmetic of a subsystem's system.
 """
 
 from __future__ import annotations
