@@ -154,9 +154,9 @@ class LDAMethod(Method):
         ledger = _ledger(layout, run)
         state = _state(problem, lam_delay)
         self._memory.update(zip(state["poi"], state["lam_hat"], strict=True))
-        certified = bool(np.all(run.done))
-        gap = float(np.max(run.gap, initial=0.0))
-        viol = float(np.max(run.viol, initial=0.0))
+        certified = bool(run.done.all())
+        gap = float(run.gap.max(initial=0.0))
+        viol = float(run.viol.max(initial=0.0))
         message = (f"certified by the subsystems' heads: relative gap <= {gap:.1e}, "
                    f"violation <= {viol:.1e} in all {layout.n_sub} subsystems"
                    if certified else
