@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from wsancvx.errors import MethodNotApplicable
 from wsancvx.problem import PrimalProblem
-from wsancvx.result import SolveResult, Status, certify
+from wsancvx.result import Certificate, SolveResult, Status, certify
 
 FloatArray = NDArray[np.float64]
 
@@ -125,7 +125,16 @@ class Method:
             result.objective = problem.objective(u)
             result.certificate = certify(problem, u, raw.lam_energy, raw.lam_delay)
             result.max_violation = result.certificate.max_violation
+            result.status, result.message = self._judge(raw, result.certificate)
         return result
+
+    def _judge(self, raw: RawSolution, certificate: Certificate) -> tuple[Status, str]:
+        """Status and message to report once the point is certified (default: as claimed).
+
+        A method whose own stopping rule says nothing about optimality (``lda-paper``) can
+        grade its claim by the certificate here instead of certifying a second time.
+        """
+        return raw.status, raw.message
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         raise NotImplementedError

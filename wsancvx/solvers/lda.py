@@ -34,7 +34,7 @@ from wsancvx.distributed.recovery import recover_multipliers
 from wsancvx.distributed.steps import Run, collect, prepare
 from wsancvx.errors import ConfigError
 from wsancvx.problem import PrimalProblem
-from wsancvx.result import SolveResult, Status, certify
+from wsancvx.result import Certificate, SolveResult, Status
 from wsancvx.solvers.base import Method, RawSolution
 
 FloatArray = NDArray[np.float64]
@@ -244,24 +244,30 @@ class PaperLDAMethod(Method):
         solve = time.perf_counter() - start - setup
         run, lam_energy, lam_delay = engine.gather()
         ledger = _ledger(layout, run)
-        u = run.u
-        cert = certify(problem, u, lam_energy, lam_delay)
         if outcome == "diverged":
             status = Status.ERROR
             message = "a multiplier overflowed (a delay term 1/u_j² at u_j = 0)"
         elif outcome == "cap":
             status = Status.ITERATION_LIMIT
             message = "iteration cap reached before the ε tests passed"
-        else:
-            status = Status.OPTIMAL if cert.is_optimal() else Status.OPTIMAL_INACCURATE
-            message = (f"printed ε-tests passed (ε = {self.settings.eps}); certificate: gap "
-                       f"{cert.gap_bound:.1e}, violation {cert.max_violation:.1e}")
+        else:  # graded by the certificate in _judge
+            status = Status.OPTIMAL
+            message = f"printed ε-tests passed (ε = {self.settings.eps})"
         return _from_ledger(
-            status, u, lam_energy, lam_delay, ledger, setup, solve, message,
+            status, run.u, lam_energy, lam_delay, ledger, setup, solve, message,
             extras={"lda_state": _state(problem, lam_delay),
                     "subsystems": layout.n_sub, "delta": self.settings.delta,
                     "eps": self.settings.eps, "layout_built": fresh},
         )
+
+
+    def _judge(self, raw: RawSolution, certificate: Certificate) -> tuple[Status, str]:
+        """Passing the printed ε-tests is ``optimal`` only when the certificate agrees."""
+        if raw.status is not Status.OPTIMAL:
+            return raw.status, raw.message
+        status = Status.OPTIMAL if certificate.is_optimal() else Status.OPTIMAL_INACCURATE
+        return status, (f"{raw.message}; certificate: gap {certificate.gap_bound:.1e}, "
+                        f"violation {certificate.max_violation:.1e}")
 
 
 __all__ = ["ClassStep", "LDAMethod", "PaperLDAMethod"]
