@@ -90,8 +90,8 @@ class Ledger:
         return {
             "n_lambda": self.n_lambda,
             "n_u": self.n_u,
-            "messages": self.messages,
-            "floats": int(self.counts[:, 1].sum()),
+            "messages": sum(phase[0] for phase in totals),  # = :attr:`messages`
+            "floats": sum(phase[1] for phase in totals),
             "by_phase": {phase: dict(zip(COUNTERS, totals[p], strict=True))
                          for p, phase in enumerate(PHASES)},
             "per_actuator": dict(zip(COUNTERS, by_actuator, strict=True)),

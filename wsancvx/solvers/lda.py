@@ -285,9 +285,10 @@ def _from_ledger(
     extras: dict[str, Any],
 ) -> RawSolution:
     """The result of a distributed run: iterations and messages come from its ledger."""
+    counts = ledger.to_dict()
     return RawSolution(
         status=status, u=u, lam_energy=lam_energy, lam_delay=lam_delay,
-        iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
-        messages=ledger.messages, setup_time_s=setup, solve_time_s=solve, message=message,
-        extras={"ledger": ledger.to_dict(), **extras},
+        iterations={"outer": counts["n_lambda"], "inner": counts["n_u"]},
+        messages=counts["messages"], setup_time_s=setup, solve_time_s=solve, message=message,
+        extras={"ledger": counts, **extras},
     )
