@@ -270,6 +270,16 @@ class PrimalProblem:
         return 0 if self.delay is None else self.delay.m
 
     @property
+    def delay_csr(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+        """(indptr, columns, values, budget): :attr:`DelayRows.entries` and the rows' budgets;
+        empty arrays (one row pointer) without delay rows."""
+        if self.delay is None or not self.delay.m:
+            empty = np.zeros(0, dtype=np.int64)
+            return np.zeros(1, dtype=np.int64), empty, np.zeros(0), np.zeros(0)
+        indptr, cols, values = self.delay.entries
+        return indptr, cols, values, self.delay.budget
+
+    @property
     def energy_weight(self) -> float:
         """Δ k_p: the energy E_j = Δ k_p u_j² of one step."""
         return self.dt * self.k_p

@@ -591,13 +591,7 @@ def run_compiled(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: 
     q, cc = local_data(layout, problem)
     n_a, n_sub = problem.n_a, layout.n_sub
     rows = groups.rows
-    if len(rows):
-        assert problem.delay is not None
-        indptr, cols, values = problem.delay.entries
-        budget = problem.delay.budget
-    else:
-        indptr, cols = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        values, budget = np.zeros(0), np.zeros(0)
+    indptr, cols, values, budget = problem.delay_csr
     run = Run.empty(n_a, n_sub, len(rows))
     grad = run.grad = np.zeros(n_a)
     vector = settings_vector(settings)

@@ -165,10 +165,7 @@ def _group_rows(label: IntArray, indptr: IntArray, cols: IntArray, n_sub: int
 
 def group_rows(layout: Layout, problem: PrimalProblem) -> tuple[RowGroups, bool]:
     """The instance's multi-actuator rows grouped on the layout; whether they all fit in it."""
-    if problem.delay is None or not problem.delay.m:
-        empty = np.zeros(0, dtype=np.int64)
-        return RowGroups(empty, np.zeros(layout.n_sub + 1, dtype=np.int64), empty), True
-    indptr, cols, _ = problem.delay.entries
+    indptr, cols, _, _ = problem.delay_csr
     rows, ptr, order, fits = _group_rows(layout.label, indptr, cols, layout.n_sub)
     return RowGroups(rows, ptr, order), fits
 

@@ -73,12 +73,7 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
     if grad is None:
         grad = problem.lagrangian_gradient(u, lam_energy, np.maximum(lam_delay, 0.0))
     lo, hi = problem.box
-    if problem.delay is not None and problem.delay.m:
-        indptr, cols, values = problem.delay.entries
-        budget = problem.delay.budget
-    else:
-        indptr, cols = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        values, budget = np.zeros(0), np.zeros(0)
+    indptr, cols, values, budget = problem.delay_csr
     _recover(np.asarray(u, dtype=np.float64), np.asarray(grad, dtype=np.float64), lo, hi,
              problem.u_min, problem.u_max, problem.energy_radius, problem.energy_weight,
              indptr, cols, values, budget, lam_energy, lam_delay)
