@@ -432,9 +432,9 @@ class PrimalProblem:
         energy_scale, lower_scale, upper_scale = self._violation_scales
         # one product and one reduction per family: certificates call this every step
         out = {
-            "energy": max(float((self.energy_values(u) * energy_scale).max(initial=0.0)), 0.0),
+            "energy": float((self.energy_values(u) * energy_scale).max(initial=0.0)),
             "bounds": max(float(((self.u_min - u) * lower_scale).max(initial=0.0)),
-                          float(((u - self.u_max) * upper_scale).max(initial=0.0)), 0.0),
+                          float(((u - self.u_max) * upper_scale).max(initial=0.0))),
             "delay": 0.0,
         }
         if self.delay is not None and self.delay.m:

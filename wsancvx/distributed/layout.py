@@ -114,59 +114,68 @@ class Layout:
 
 @dataclass(frozen=True)
 class RowGroups:
-    """The multi-actuator delay rows of one instance, grouped by subsystem.
+    """Some delay rows of one instance (by default the multi-actuator ones), grouped by
+    subsystem.
 
-    Single-actuator rows are local bounds (:attr:`PrimalProblem.box`) and are not iterated.
+    Single-actuator rows are local bounds (:attr:`PrimalProblem.box`) and are not iterated
+    by ``lda``; ``lda-paper`` iterates every row.
 
     Attributes
     ----------
     rows
-        Indices of the delay rows with two or more actuators, ascending.
+        Indices of the delay rows, ascending.
     ptr, order
-        Subsystem s iterates the rows ``rows[order[ptr[s]:ptr[s + 1]]]`` (ascending).
+        Subsystem s holds the rows ``rows[order[ptr[s]:ptr[s + 1]]]`` (ascending).
     """
 
     rows: IntArray
     ptr: IntArray
     order: IntArray
 
+    def slots(self) -> tuple[IntArray, IntArray]:
+        """Subsystem of each row (by position in :attr:`rows`) and its slot among that
+        subsystem's rows."""
+        counts = np.diff(self.ptr)
+        sub, slot = np.empty(len(self.rows), dtype=np.int64), np.empty(len(self.rows),
+                                                                      dtype=np.int64)
+        sub[self.order] = np.repeat(np.arange(len(counts)), counts)
+        slot[self.order] = np.arange(len(self.rows)) - self.ptr[sub[self.order]]
+        return sub, slot
+
 
 @njit(cache=True)
-def _group_rows(label: IntArray, indptr: IntArray, cols: IntArray, n_sub: int
-                ) -> tuple[IntArray, IntArray, IntArray, bool]:
-    """Multi-actuator rows, grouped by the subsystem of their first actuator; whether each
-    row lies inside that subsystem (one pass over the CSR entries)."""
-    m = indptr.shape[0] - 1
-    n_rows = 0
-    for r in range(m):
-        n_rows += indptr[r + 1] - indptr[r] > 1
-    rows = np.empty(n_rows, dtype=np.int64)
+def _group_rows(label: IntArray, indptr: IntArray, cols: IntArray, rows: IntArray,
+                n_sub: int) -> tuple[IntArray, IntArray, bool]:
+    """Rows grouped by the subsystem of their first actuator (CSR pointer and order);
+    whether each row lies inside that subsystem (one pass over their CSR entries)."""
     ptr = np.zeros(n_sub + 1, dtype=np.int64)
     fits = True
-    n_rows = 0
-    for r in range(m):
-        if indptr[r + 1] - indptr[r] > 1:
-            rows[n_rows] = r
-            n_rows += 1
-            s = label[cols[indptr[r]]]
-            ptr[s + 1] += 1
-            for e in range(indptr[r] + 1, indptr[r + 1]):
-                fits = fits and label[cols[e]] == s
+    for pos in range(rows.shape[0]):
+        r = rows[pos]
+        s = label[cols[indptr[r]]]
+        ptr[s + 1] += 1
+        for e in range(indptr[r] + 1, indptr[r + 1]):
+            fits = fits and label[cols[e]] == s
     for s in range(n_sub):
         ptr[s + 1] += ptr[s]
     fill = ptr[:-1].copy()
-    order = np.empty(n_rows, dtype=np.int64)
-    for pos in range(n_rows):
+    order = np.empty(rows.shape[0], dtype=np.int64)
+    for pos in range(rows.shape[0]):
         s = label[cols[indptr[rows[pos]]]]
         order[fill[s]] = pos
         fill[s] += 1
-    return rows, ptr, order, fits
+    return ptr, order, fits
 
 
-def group_rows(layout: Layout, problem: PrimalProblem) -> tuple[RowGroups, bool]:
-    """The instance's multi-actuator rows grouped on the layout; whether they all fit in it."""
+def group_rows(layout: Layout, problem: PrimalProblem, rows: IntArray | None = None
+               ) -> tuple[RowGroups, bool]:
+    """Delay rows grouped on the layout (the multi-actuator ones unless ``rows`` is given,
+    each with at least one actuator); whether they all fit in it."""
     indptr, cols, _, _ = problem.delay_csr
-    rows, ptr, order, fits = _group_rows(layout.label, indptr, cols, layout.n_sub)
+    if rows is None:
+        rows = np.flatnonzero(np.diff(indptr) > 1)
+    rows = np.asarray(rows, dtype=np.int64)
+    ptr, order, fits = _group_rows(layout.label, indptr, cols, rows, layout.n_sub)
     return RowGroups(rows, ptr, order), fits
 
 

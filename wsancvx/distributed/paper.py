@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep, count_broadcast
-from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.layout import Layout, group_rows
 from wsancvx.distributed.steps import Run, collect, prepare
 from wsancvx.problem import PrimalProblem
 from wsancvx.result import SolveResult
@@ -54,7 +54,7 @@ class PaperEngine:
         rows = np.zeros(0, dtype=np.int64)
         budget = np.zeros(0)
         if problem.delay is not None and problem.delay.m:
-            rows = np.flatnonzero(np.any(problem.delay.coef > 0, axis=1)).astype(np.int64)
+            rows = np.flatnonzero(problem.delay.row_nnz > 0).astype(np.int64)
             budget = problem.delay.budget
         self.rows = rows
         u0 = 0.5 * (problem.u_min + problem.u_max)
@@ -69,7 +69,8 @@ class PaperEngine:
                 by_poi = dict(zip(state.get("poi", []), state.get("lam_hat", []), strict=False))
                 pois = problem.delay.poi[rows]
                 lam0 = np.array([by_poi.get(int(p), 0.0) for p in pois]) / budget[rows]
-        self.steps = prepare(layout, problem, rows, u0, lam0, raw=True)
+        groups, _ = group_rows(layout, problem, rows)  # the layout holds every row
+        self.steps = prepare(layout, problem, groups, u0, lam0, raw=True)
         self.budget = [np.where(s.rmask, budget[np.maximum(s.row_index, 0)] if len(budget)
                                 else 0.0, 0.0) for s in self.steps]
         self.E = [np.where(s.cls.real, problem.E_res[np.maximum(s.cls.gidx, 0)], 0.0)

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wsancvx.distributed.dual import ClassStep
-from wsancvx.distributed.layout import Layout
+from wsancvx.distributed.layout import Layout, RowGroups
 from wsancvx.distributed.ledger import COUNTERS, PHASES
 from wsancvx.problem import PrimalProblem
 
@@ -84,24 +84,7 @@ def collect(layout: Layout, steps: list[ClassStep], rows: IntArray, n_a: int) ->
     return run
 
 
-def row_slots(layout: Layout, problem: PrimalProblem, rows: IntArray
-              ) -> tuple[IntArray, IntArray]:
-    """Subsystem of each multi-actuator row and its slot among that subsystem's rows."""
-    if not len(rows):
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    assert problem.delay is not None
-    indptr, cols, _ = problem.delay.entries
-    first = cols[indptr[rows]]
-    sub = layout.label[first]
-    order = np.argsort(sub, kind="stable")
-    slot = np.empty(len(rows), dtype=np.int64)
-    counts = np.bincount(sub, minlength=layout.n_sub)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    slot[order] = np.arange(len(rows)) - starts[sub[order]]
-    return sub, slot
-
-
-def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArray,
+def prepare(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: FloatArray,
             lam_hat0: FloatArray, raw: bool = False) -> list[ClassStep]:
     """The per-class data of one control step.
 
@@ -111,12 +94,12 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
         The batched subsystems.
     problem
         The instance.
-    rows
-        Indices of its multi-actuator delay rows.
+    groups
+        The delay rows to iterate, grouped by subsystem.
     u0
         Starting outputs (n_a), clipped into the box.
     lam_hat0
-        Starting multipliers of ``rows`` in normalised units (λ̂ = λ (T_th - T_d)), or in
+        Starting multipliers of ``groups.rows`` in normalised units (λ̂ = λ (T_th - T_d)), or in
         the original units when ``raw``.
     raw
         Keep the rows as printed (coefficients not divided by T_th - T_d) and the box as
@@ -126,7 +109,8 @@ def prepare(layout: Layout, problem: PrimalProblem, rows: IntArray, u0: FloatArr
     lo, hi = (problem.u_min, problem.u_max) if raw else problem.box
     u0 = np.clip(u0, lo, hi)
     q, cc = local_data(layout, problem)
-    sub_of_row, slot = row_slots(layout, problem, rows)
+    rows = groups.rows
+    sub_of_row, slot = groups.slots()
     rows_per_sub = np.bincount(sub_of_row, minlength=layout.n_sub)
     if len(rows):
         assert problem.delay is not None

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from wsancvx.distributed.channel import Channel
 from wsancvx.distributed.dual import ClassStep, Engine, Settings
 from wsancvx.distributed.kernel import run_compiled
-from wsancvx.distributed.layout import Layout, LayoutCache
+from wsancvx.distributed.layout import Layout, LayoutCache, RowGroups
 from wsancvx.distributed.ledger import Ledger
 from wsancvx.distributed.paper import PaperEngine, PaperSettings
 from wsancvx.distributed.recovery import recover_multipliers
@@ -144,7 +144,7 @@ class LDAMethod(Method):
         if self.compiled and self.channel.lossless:
             run = run_compiled(layout, problem, groups, u0, lam_hat0, self.settings, fresh)
         else:
-            run = self._run_numpy(layout, problem, rows, u0, lam_hat0, fresh)
+            run = self._run_numpy(layout, problem, groups, u0, lam_hat0, fresh)
         lam_delay = np.zeros(problem.m_delay)
         if len(rows):
             assert problem.delay is not None
@@ -177,15 +177,15 @@ class LDAMethod(Method):
             },
         )
 
-    def _run_numpy(self, layout: Layout, problem: PrimalProblem, rows: IntArray,
+    def _run_numpy(self, layout: Layout, problem: PrimalProblem, groups: RowGroups,
                    u0: FloatArray, lam_hat0: FloatArray, fresh: bool) -> Run:
         """The batched NumPy engine (the reference, and the engine of lossy links)."""
-        steps = prepare(layout, problem, rows, u0, lam_hat0)
+        steps = prepare(layout, problem, groups, u0, lam_hat0)
         engine = Engine(layout, steps, self.settings, self.channel)
         if fresh:
             engine.count_setup()
         engine.run()
-        return collect(layout, steps, rows, problem.n_a)
+        return collect(layout, steps, groups.rows, problem.n_a)
 
     def _start_multipliers(self, problem: PrimalProblem, rows: IntArray,
                            warm: SolveResult | None) -> FloatArray:
