@@ -11,6 +11,12 @@ safeguards are the FKF's (:mod:`wsancvx.estimation.numerics`): the undetectable 
 each subsystem is held at the variance ceiling, and a covariance that is not numerically
 positive definite is repaired (eigenvalues floored) and counted, so the covariance it
 reports is always positive definite.
+
+Scale: the CKF is the global filter the paper's O(n³) argument is about, so it keeps the
+dense n_p × n_p covariance, A and measurement matrix on purpose (a scenario holding sparse
+matrices is expanded once, at construction); use it on networks where that fits. The
+federated filter stores its covariance per independent block
+(:mod:`wsancvx.estimation.blocks`).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from wsancvx.estimation.blocks import as_dense
 from wsancvx.estimation.federated import (
     EstimateRecord,
     Readmission,
@@ -76,13 +83,15 @@ class CentralizedKF:
         self.isolate = isolate
         self.variance_ceiling = check_ceiling(variance_ceiling)
         self.r = reading_variances(scenario)
-        self._H = scenario.measurement_matrix()
+        self._H = as_dense(scenario.measurement_matrix())
+        self._A, self._B = as_dense(scenario.A), as_dense(scenario.B)
+        self._Q = scenario.config.q_var * np.eye(scenario.n_p)
         self._x, self._P = initial_conditions(scenario, x0, P0)
         self._k = 0
         self._readmission = Readmission(self._H.shape[0], readmit_growth)
         # Per subsystem, as in the FKF, so that both hold the same ceiling.
         self._undetectable = [
-            (sub.states, undetectable_basis(sub.A, self._H[:, sub.states][
+            (sub.states, undetectable_basis(as_dense(sub.A), self._H[:, sub.states][
                 np.any(self._H[:, sub.states] != 0, axis=1)]))
             for sub in scenario.subsystems
         ]
@@ -104,9 +113,9 @@ class CentralizedKF:
         """Predict with u(k−1), then update with every available reading of z(k)."""
         sc = self.scenario
         z, u = check_inputs(sc, z, u_prev, self._H.shape[0])
-        Bu = sc.B @ u
-        x_pred = sc.A @ self._x + Bu
-        P_pred = symmetrize(sc.A @ self._P @ sc.A.T + sc.Q)
+        Bu = self._B @ u
+        x_pred = self._A @ self._x + Bu
+        P_pred = symmetrize(self._A @ self._P @ self._A.T + self._Q)
         available = np.isfinite(z)
         outlier = np.zeros(len(z), dtype=bool)
         if self.isolate and available.any():
@@ -139,7 +148,7 @@ class CentralizedKF:
         pending = self._readmission.pending(tested)
         if pending.any():
             consistent[pending] = shadow_passes(
-                self._x, self._P, self.scenario.A, Bu, self.scenario.Q, H_a[pending],
+                self._x, self._P, self._A, Bu, self._Q, H_a[pending],
                 self._readmission.previous(tested[pending]), z[tested[pending]], r_a[pending],
                 self.chi2_alpha)
         flagged = self._readmission.gate(tested, flagged, variance, consistent, z[available],

@@ -39,6 +39,13 @@ Unseen states
     isolated reading comes back only when it passes its test *and* is self-consistent
     (:mod:`wsancvx.estimation.readmission`).
 
+Block storage
+    The covariance is kept per independent block of the estimation coupling
+    (:mod:`wsancvx.estimation.blocks`: POIs joined through A, shared sensors and shared
+    actuators) and reported as a :class:`~wsancvx.estimation.blocks.BlockCovariance`; no
+    n_p × n_p matrix and no dense measurement matrix is formed, so memory grows with the
+    blocks, not with the network.
+
 Missing readings
     NaN entries of z (lost packets) and readings whose sensor has no working actuator are
     dropped before the update; z = 0 (the paper's fault model) is left to the χ² detector.
@@ -46,13 +53,15 @@ Missing readings
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
+from scipy import sparse
 
 from wsancvx.errors import ConfigError, EstimationError
+from wsancvx.estimation.blocks import BlockCovariance, as_dense, estimation_blocks
 from wsancvx.estimation.numerics import (
     VARIANCE_CEILING,
     Repairs,
@@ -97,7 +106,9 @@ class EstimateRecord:
     k
         Step index (1 for the first call of ``step``).
     x_hat, P
-        x(k|k) and its error covariance (full n_p and n_p × n_p).
+        x(k|k) (n_p) and its error covariance: n_p × n_p, as a dense array (centralized
+        filters) or a :class:`~wsancvx.estimation.blocks.BlockCovariance` (the federated
+        filter; ``np.asarray`` gives the dense matrix on small networks).
     x_pred
         x(k|k−1).
     isolated
@@ -126,7 +137,7 @@ class EstimateRecord:
 
     k: int
     x_hat: FloatArray
-    P: FloatArray
+    P: FloatArray | BlockCovariance
     x_pred: FloatArray
     isolated: IntArray
     missing: IntArray
@@ -150,7 +161,7 @@ class Estimator(Protocol):
         ...
 
     @property
-    def P(self) -> FloatArray:
+    def P(self) -> FloatArray | BlockCovariance:
         """Current error covariance."""
         ...
 
@@ -176,23 +187,39 @@ def check_ceiling(variance_ceiling: float) -> float:
     return value
 
 
+def initial_mean(scenario: Scenario, x0: FloatArray | float | None) -> FloatArray:
+    """x0 (default Table I's x(0); a scalar is broadcast), validated."""
+    n = scenario.n_p
+    x = np.full(n, scenario.config.x0) if x0 is None else np.broadcast_to(
+        np.asarray(x0, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(x)):
+        raise ConfigError("x0", "must be finite")
+    return x
+
+
 def initial_conditions(
     scenario: Scenario, x0: FloatArray | float | None, P0: FloatArray | float | None
 ) -> tuple[FloatArray, FloatArray]:
     """x0 (default Table I's x(0)) and P0 (default I; a scalar means P0 · I), validated."""
     n = scenario.n_p
-    x = np.full(n, scenario.config.x0) if x0 is None else np.broadcast_to(
-        np.asarray(x0, dtype=float), (n,)).copy()
     if P0 is None or np.ndim(P0) == 0:
         P = (1.0 if P0 is None else float(P0)) * np.eye(n)  # type: ignore[arg-type]
     else:
         P = np.asarray(P0, dtype=float)
     if P.shape != (n, n):
         raise ConfigError("P0", f"must be {n} × {n}, got {P.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ConfigError("x0", "must be finite")
+    x = initial_mean(scenario, x0)
     inv_pd(P, "P0")  # raises unless PD
     return x, symmetrize(P)
+
+
+def reading_coefficients(scenario: Scenario) -> FloatArray:
+    """c_p^j of each scalar reading (``measurement_pairs`` order), from a dense or sparse C."""
+    sensors, pois = scenario.measurement_pairs()
+    C = scenario.C
+    if sparse.issparse(C):
+        return np.asarray(sparse.csr_array(C)[sensors, pois], dtype=float).ravel()
+    return np.asarray(C[sensors, pois], dtype=float)
 
 
 def check_inputs(scenario: Scenario, z: FloatArray, u_prev: FloatArray,
@@ -248,13 +275,24 @@ def information_update(x_pred: FloatArray, P_pred: FloatArray, C: FloatArray, z:
     return P @ (Y_pred @ x_pred + (C.T / r) @ z), P, Y
 
 
-def measurement_vectors(scenario: Scenario, subsystem: Subsystem) -> list[IntArray]:
-    """Indices into z of the vectors z_i^1..z_i^h (see the module docstring)."""
+def readings_by_state(scenario: Scenario) -> tuple[IntArray, IntArray]:
+    """Readings grouped by state: ``order[starts[p]:starts[p + 1]]`` are the indices into z
+    of the readings of state p, ordered by sensor index (one sort for the whole network)."""
     sensors, pois = scenario.measurement_pairs()
-    per_state = []
-    for p in subsystem.states:
-        idx = np.flatnonzero(pois == p)
-        per_state.append(idx[np.argsort(sensors[idx], kind="stable")])
+    order = np.lexsort((sensors, pois)).astype(np.int64)
+    starts = np.searchsorted(pois[order], np.arange(scenario.n_p + 1)).astype(np.int64)
+    return order, starts
+
+
+def measurement_vectors(scenario: Scenario, subsystem: Subsystem,
+                        groups: tuple[IntArray, IntArray] | None = None) -> list[IntArray]:
+    """Indices into z of the vectors z_i^1..z_i^h (see the module docstring).
+
+    ``groups`` is :func:`readings_by_state` of the scenario (computed when omitted; pass it
+    when calling for every subsystem).
+    """
+    order, starts = readings_by_state(scenario) if groups is None else groups
+    per_state = [order[starts[p]:starts[p + 1]] for p in subsystem.states]
     h = max((len(idx) for idx in per_state), default=0)
     return [
         np.array([idx[j] for idx in per_state if len(idx) > j], dtype=np.int64)
@@ -287,6 +325,8 @@ class _LocalResult:
 @dataclass
 class _SubsystemFilter:
     sub: Subsystem
+    A: FloatArray  # dense A_i and B_i (the scenario may store sparse matrices)
+    B: FloatArray
     Q: FloatArray
     x: FloatArray
     P: FloatArray
@@ -303,6 +343,40 @@ class _Step:
     used: BoolArray
     isolated: BoolArray
     repairs: Repairs
+
+
+class _BlockMap:
+    """Which subsystem filters make up each estimation block, and where they sit in it."""
+
+    def __init__(self, scenario: Scenario, filters: Sequence[_SubsystemFilter]) -> None:
+        self.n = scenario.n_p
+        self.states = estimation_blocks(scenario)
+        block_of = np.empty(self.n, dtype=np.int64)
+        position = np.empty(self.n, dtype=np.int64)
+        for b, states in enumerate(self.states):
+            block_of[states] = b
+            position[states] = np.arange(len(states))
+        self.members: list[list[tuple[_SubsystemFilter, IntArray]]] = [[] for _ in self.states]
+        for filt in filters:
+            blocks = np.unique(block_of[filt.sub.states])
+            if len(blocks) != 1:  # cannot happen: blocks are unions of subsystems
+                raise EstimationError("blocks", f"subsystem {filt.sub.index} spans blocks "
+                                      f"{blocks.tolist()}")
+            self.members[int(blocks[0])].append((filt, position[filt.sub.states]))
+
+    def covariance(self) -> BlockCovariance:
+        """The current covariance of every block (subsystems of one block are independent:
+        their cross terms are 0)."""
+        out = []
+        for states, members in zip(self.states, self.members, strict=True):
+            if len(members) == 1 and np.array_equal(members[0][1], np.arange(len(states))):
+                out.append(members[0][0].P.copy())
+                continue
+            P = np.zeros((len(states), len(states)))
+            for filt, where in members:
+                P[np.ix_(where, where)] = filt.P
+            out.append(P)
+        return BlockCovariance(self.n, self.states, tuple(out))
 
 
 class FederatedKF:
@@ -357,41 +431,69 @@ class FederatedKF:
         self.chi2_prior: Chi2Prior = chi2_prior
         self.variance_ceiling = check_ceiling(variance_ceiling)
         self.r = reading_variances(scenario)
-        x, P = initial_conditions(scenario, x0, P0)
-        self._check_block_diagonal(P)
-        self._m = scenario.measurement_matrix().shape[0]
-        sensors, _ = scenario.measurement_pairs()
+        x, subsystem_P0 = self._initial_state(x0, P0)
+        sensors, pois = scenario.measurement_pairs()
+        self._m = len(pois)
+        self._pois = pois
+        self._coef = reading_coefficients(scenario)
         self._orphan = self.topology.owner[sensors] < 0
         self._readmission = Readmission(self._m, readmit_growth)
-        self._filters = [self._make_filter(sub, x, P) for sub in scenario.subsystems]
+        groups = readings_by_state(scenario)
+        self._position = np.empty(scenario.n_p, dtype=np.int64)  # state -> place in its sub
+        for sub in scenario.subsystems:
+            self._position[sub.states] = np.arange(len(sub.states))
+        self._filters = [self._make_filter(sub, x, subsystem_P0(sub.states), groups)
+                         for sub in scenario.subsystems]
+        self._blocks = _BlockMap(scenario, self._filters)
         self._diverging = np.zeros(scenario.n_p, dtype=bool)
         for filt in self._filters:
             self._diverging[filt.sub.states] = loading_states(filt.undetectable)
-        self._x, self._P, self._k = x, P, 0
+        self._x, self._k = x, 0
+        self._P = self._blocks.covariance()
+
+    def _initial_state(self, x0: FloatArray | float | None, P0: FloatArray | float | None
+                       ) -> tuple[FloatArray, Callable[[IntArray], FloatArray]]:
+        """x(0) and the P(0) block of a set of states (no n_p × n_p matrix for a scalar P0)."""
+        sc = self.scenario
+        if P0 is not None and np.ndim(P0) != 0:
+            x, P = initial_conditions(sc, x0, P0)  # a full matrix given: validate it whole
+            self._check_block_diagonal(P)
+            return x, lambda states: P[np.ix_(states, states)].copy()
+        scale = 1.0 if P0 is None else float(P0)  # type: ignore[arg-type]
+        inv_pd(scale * np.eye(1), "P0")  # raises unless positive
+        return initial_mean(sc, x0), lambda states: scale * np.eye(len(states))
 
     def _check_block_diagonal(self, P: FloatArray) -> None:
         sub_of = self.scenario.subsystem_of_state()
-        cross = sub_of[:, None] != sub_of[None, :]
-        if np.any(P[cross] != 0):
+        rows, cols = np.nonzero(P)
+        if np.any(sub_of[rows] != sub_of[cols]):
             raise ConfigError("P0", "must be block diagonal over the subsystems")
 
-    def _make_filter(self, sub: Subsystem, x: FloatArray, P: FloatArray) -> _SubsystemFilter:
-        H = self.scenario.measurement_matrix()
+    def _make_filter(self, sub: Subsystem, x: FloatArray, P_i: FloatArray,
+                     groups: tuple[IntArray, IntArray]) -> _SubsystemFilter:
         states = sub.states
+        A_i = as_dense(sub.A)
         Q = self.scenario.config.q_var * np.eye(len(states))
-        x_i, P_i = x[states].copy(), P[np.ix_(states, states)].copy()
-        vectors = measurement_vectors(self.scenario, sub)
+        x_i = x[states].copy()
+        vectors = measurement_vectors(self.scenario, sub, groups)
         beta = 1.0 / max(len(vectors), 1)
         lfs = [
-            _LocalFilter(index=idx, C=H[np.ix_(idx, states)], r=self.r[idx], x=x_i.copy(),
-                         P=P_i / beta, Q=Q / beta, beta=beta)
+            _LocalFilter(index=idx, C=self._rows(idx, len(states)), r=self.r[idx],
+                         x=x_i.copy(), P=P_i / beta, Q=Q / beta, beta=beta)
             for idx in vectors
         ]
         # N_d with every reading the subsystem can get (readings of orphaned sensors too:
         # the subspace is a property of the deployment, not of one step's losses).
         rows = np.concatenate(vectors) if vectors else np.zeros(0, dtype=np.int64)
-        basis = undetectable_basis(sub.A, H[np.ix_(rows, states)])
-        return _SubsystemFilter(sub=sub, Q=Q, x=x_i, P=P_i, lfs=lfs, undetectable=basis)
+        basis = undetectable_basis(A_i, self._rows(rows, len(states)))
+        return _SubsystemFilter(sub=sub, A=A_i, B=as_dense(sub.B), Q=Q, x=x_i, P=P_i,
+                                lfs=lfs, undetectable=basis)
+
+    def _rows(self, readings: IntArray, n_states: int) -> FloatArray:
+        """Measurement rows of ``readings`` in subsystem coordinates (one non-zero each)."""
+        C = np.zeros((len(readings), n_states))
+        C[np.arange(len(readings)), self._position[self._pois[readings]]] = self._coef[readings]
+        return C
 
     @property
     def x_hat(self) -> FloatArray:
@@ -399,9 +501,15 @@ class FederatedKF:
         return self._x.copy()
 
     @property
-    def P(self) -> FloatArray:
-        """Current block-diagonal error covariance (copy)."""
-        return self._P.copy()
+    def P(self) -> BlockCovariance:
+        """Current error covariance, one dense block per independent block (read-only
+        copy)."""
+        return self._P
+
+    @property
+    def blocks(self) -> tuple[IntArray, ...]:
+        """The independent estimation blocks (:func:`estimation_blocks`)."""
+        return self._blocks.states
 
     @property
     def local_filters(self) -> IntArray:
@@ -423,19 +531,18 @@ class FederatedKF:
         work = _Step(z=z, available=np.isfinite(z) & ~self._orphan,
                      used=np.zeros(self._m, dtype=bool), isolated=np.zeros(self._m, dtype=bool),
                      repairs=Repairs(n))
-        x_pred, x_new, P_new = np.empty(n), np.empty(n), np.zeros((n, n))
+        x_pred, x_new = np.empty(n), np.empty(n)
         for filt in self._filters:
             states = filt.sub.states
-            Bu = filt.sub.B @ u[filt.sub.actuators]
-            x_pred[states] = filt.sub.A @ filt.x + Bu
+            Bu = filt.B @ u[filt.sub.actuators]
+            x_pred[states] = filt.A @ filt.x + Bu
             self._step_subsystem(filt, Bu, work)
             x_new[states] = filt.x
-            P_new[np.ix_(states, states)] = filt.P
-        self._x, self._P, self._k = x_new, P_new, self._k + 1
-        H = self.scenario.measurement_matrix()
-        seen = np.any(H[work.used] != 0, axis=0)
+        self._x, self._P, self._k = x_new, self._blocks.covariance(), self._k + 1
+        seen = np.zeros(n, dtype=bool)
+        seen[self._pois[work.used]] = True  # every reading has a non-zero coefficient
         return EstimateRecord(
-            k=self._k, x_hat=x_new.copy(), P=P_new.copy(), x_pred=x_pred,
+            k=self._k, x_hat=x_new.copy(), P=self._P, x_pred=x_pred,
             isolated=np.flatnonzero(work.isolated), missing=np.flatnonzero(~work.available),
             unseen_states=np.flatnonzero(~seen), n_used=int(work.used.sum()),
             local_filters=self.local_filters, messages=self.topology.messages,
@@ -445,7 +552,7 @@ class FederatedKF:
         )
 
     def _step_subsystem(self, filt: _SubsystemFilter, Bu: FloatArray, work: _Step) -> None:
-        A = filt.sub.A
+        A = filt.A
         if not filt.lfs:  # nobody sees these states: prediction only
             x, P = time_update(filt.x, filt.P, A, Bu, filt.Q)
             filt.x, filt.P = x, self._bound(filt, P, work.repairs)
@@ -464,7 +571,7 @@ class FederatedKF:
         for lf, res in zip(filt.lfs, results, strict=True):
             work.used[lf.index[res.used]] = True
             work.isolated[lf.index[res.isolated]] = True
-        Y = symmetrize(sum((r.Y for r in results), np.zeros_like(filt.sub.A)))
+        Y = symmetrize(sum((r.Y for r in results), np.zeros_like(filt.A)))
         P = work.repairs.inv_pd(Y, filt.sub.states)
         x = P @ sum((r.Y @ r.x for r in results), np.zeros(len(filt.x)))
         return x, P, trace_betas([r.P for r in results])
@@ -476,7 +583,7 @@ class FederatedKF:
 
     def _local_update(self, filt: _SubsystemFilter, lf: _LocalFilter, Bu: FloatArray,
                       work: _Step) -> _LocalResult:
-        A = filt.sub.A
+        A = filt.A
         x_pred, P_pred = time_update(lf.x, lf.P, A, Bu, lf.Q)
         z_j, ok = work.z[lf.index], work.available[lf.index]
         outlier = np.zeros(len(z_j), dtype=bool)
@@ -504,7 +611,7 @@ class FederatedKF:
         pending = self._readmission.pending(tested)
         if pending.any():
             out[pending] = shadow_passes(
-                filt.x, filt.P, filt.sub.A, Bu, filt.Q, C[pending],
+                filt.x, filt.P, filt.A, Bu, filt.Q, C[pending],
                 self._readmission.previous(tested[pending]), z[pending], r[pending],
                 self.chi2_alpha)
         return out

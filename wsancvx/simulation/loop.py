@@ -49,7 +49,7 @@ from wsancvx.scenario.sensing import measure
 from wsancvx.simulation.controllers import Controller, StepContext, make_controller
 from wsancvx.simulation.events import EventSchedule, event_pattern
 from wsancvx.simulation.network_time import NetworkTimer
-from wsancvx.simulation.plant import deplete, plant_step
+from wsancvx.simulation.plant import controllable_states, deplete, plant_step
 from wsancvx.typing import FloatArray
 
 
@@ -321,7 +321,7 @@ def simulate(
     energy = np.full(scenario.n_a, cfg.E0)
     u_prev = np.zeros(scenario.n_a)
     q_std = np.sqrt(cfg.q_var) if config.process_noise else 0.0
-    controllable = np.any(scenario.B != 0, axis=1)
+    controllable = controllable_states(scenario)
     records: list[dict[str, Any]] = []
     timer = None if config.network is None else NetworkTimer(
         scenario, build_network(scenario, config.network), config.network_mode,
@@ -361,7 +361,7 @@ def simulate(
             if config.actuator_faults is not None:
                 u = config.actuator_faults.apply(scenario, u, k)
             spent = problem.energy_weight * u**2
-            J1 = float(np.sum((scenario.A @ x + scenario.B @ u - scenario.x_star) ** 2))
+            J1 = float(np.sum((plant_step(scenario, x, u) - scenario.x_star) ** 2))
             J2 = float(cfg.alpha * spent.sum())
             records.append({
                 "k": k, "J": J1 + J2, "J1": J1, "J2": J2, "J_model": problem.objective(u),

@@ -1,5 +1,8 @@
 """The plant: one step of x(k+1) = A x(k) + B u(k) + w(k) and the battery bookkeeping,
 shared by the closed loop, the noise-free sequence of the suites and open-loop runs.
+
+A and B may be dense arrays or scipy.sparse matrices: a step is two matrix–vector products
+(``@``), so its cost and memory follow the non-zeros, and nothing here forms an n × n array.
 """
 
 from __future__ import annotations
@@ -9,17 +12,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from wsancvx.errors import ConfigError
+from wsancvx.estimation.blocks import nonzero_pattern
 from wsancvx.scenario.deployment import Scenario
 from wsancvx.scenario.faults import SensorFaults
 from wsancvx.scenario.sensing import hold_input, measure
-from wsancvx.typing import FloatArray
+from wsancvx.typing import BoolArray, FloatArray
 
 
 def plant_step(scenario: Scenario, x: FloatArray, u: FloatArray,
                noise: FloatArray | None = None) -> FloatArray:
     """x(k+1) = A x(k) + B u(k) (+ the process noise w(k) when given)."""
-    x_next = scenario.A @ x + scenario.B @ u
+    x_next = np.asarray(scenario.A @ x + scenario.B @ u, dtype=float).ravel()
     return x_next if noise is None else x_next + noise
+
+
+def controllable_states(scenario: Scenario) -> BoolArray:
+    """States that some actuator reaches (a non-zero in their row of B)."""
+    out = np.zeros(scenario.n_p, dtype=bool)
+    out[nonzero_pattern(scenario.B)[0]] = True
+    return out
 
 
 #: Residual energy below which a battery counts as empty (J). Spending at the energy radius
@@ -101,7 +112,7 @@ def open_loop(
         xs.append(x)
         clean.append(z)
         zs.append(z if faults is None else faults.apply(scenario, z, k))
-    m = scenario.measurement_matrix().shape[0]
+    m = len(scenario.measurement_pairs()[1])
     return PlantRun(
         x=np.asarray(xs),
         z=np.asarray(zs).reshape(steps, m),
