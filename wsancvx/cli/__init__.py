@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                        help="method option (repeatable), value parsed as JSON")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
+    simulate.add_executor_options(solve)
     solve.set_defaults(run=commands.cmd_solve)
 
     export = subparsers.add_parser("export-instance", help="write PP(k) of a preset as JSON")

@@ -68,16 +68,26 @@ def cmd_methods(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    from wsancvx.cli.simulate import executor_from_args
     from wsancvx.problem import PrimalProblem
     from wsancvx.solvers import make_method
+    from wsancvx.solvers.partition import PartitionedMethod
 
     path = input_file(args.instance)
     try:
         problem = PrimalProblem.load(path)
     except ProblemError as exc:
         raise WsancvxError(f"{path}: {exc}") from None
-    method = make_method(args.method, **parse_options(args.option))
-    result = method.solve(problem)
+    executor = executor_from_args(args)
+    options = parse_options(args.option)
+    try:
+        method = (make_method(args.method, **options)
+                  if executor is None and args.chunks is None else
+                  PartitionedMethod(args.method, executor, args.chunks, **options))
+        result = method.solve(problem)
+    finally:
+        if executor is not None:
+            executor.close()
     if args.json:
         print(json.dumps(result.to_json_dict()))
     else:

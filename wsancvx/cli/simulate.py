@@ -62,6 +62,46 @@ def _network_config(args: argparse.Namespace) -> Any:
     return NetworkConfig(**options)
 
 
+def add_executor_options(parser: argparse.ArgumentParser) -> None:
+    """``--executor``, ``--scheduler``, ``--workers``, ``--chunks`` (``solve`` and
+    ``simulate``): split each solve by independent subsystems and run the chunks on Dask."""
+    parser.add_argument("--executor", default="serial", choices=("serial", "dask"),
+                        help="dask: solve chunks of subsystems on dask.distributed workers "
+                        "(docs/scale.md)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDR",
+                        help="address of a running Dask scheduler (default: a LocalCluster)")
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                        help="workers of the LocalCluster")
+    parser.add_argument("--chunks", type=positive_int, default=None, metavar="N",
+                        help="chunks of subsystems per solve (default: 2 per worker)")
+
+
+def executor_from_args(args: argparse.Namespace) -> Any:
+    """The executor of ``--executor`` (``None`` for serial without partitioning)."""
+    from wsancvx.errors import ConfigError
+    from wsancvx.solvers.partition import make_executor
+
+    if args.executor == "serial":
+        for name in ("scheduler", "workers"):
+            if getattr(args, name) is not None:
+                raise ConfigError(f"--{name}", "needs --executor dask")
+        return None
+    return make_executor("dask", scheduler=args.scheduler, workers=args.workers)
+
+
+def partitioned_controller(method: str, executor: Any, chunks: int | None,
+                           options: dict[str, Any] | None = None) -> Any:
+    """An :class:`OptimizationController` whose method is split by subsystems and run on
+    ``executor`` (one executor for the whole run, a fresh method on every reset)."""
+    from wsancvx.simulation.controllers import OptimizationController
+    from wsancvx.solvers.partition import partitioned_factory
+
+    controller = OptimizationController(method, **(options or {}))  # validates the name
+    controller._factory = partitioned_factory(method, executor, chunks, **(options or {}))
+    controller._method = controller._factory()
+    return controller
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     """Options of ``wsancvx simulate``."""
     add_scenario_options(parser)
@@ -100,11 +140,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace an existing --out file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true")
+    add_executor_options(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the closed loop and print its summary."""
-    from wsancvx.errors import SimulationStopped
+    from wsancvx.errors import ConfigError, SimulationStopped
     from wsancvx.scenario.faults import ActuatorFaults, ModelMismatch, SensorFaults
     from wsancvx.simulation import SimulationConfig, simulate
 
@@ -128,14 +169,24 @@ def run(args: argparse.Namespace) -> int:
         network_deadline_s=args.round_deadline,
         network_T_d=args.network_delay,
     )
+    if args.executor == "dask" and config.network is not None:
+        raise ConfigError("--executor", "dask does not replay --network (the chunks' "
+                          "ledgers are not merged); use --executor serial")
+    executor = executor_from_args(args)
+    controller = None if executor is None else partitioned_controller(
+        args.controller, executor, args.chunks)
     try:
-        result = simulate(scenario, config, progress=not (args.no_progress or args.json))
+        result = simulate(scenario, config, controller=controller,
+                          progress=not (args.no_progress or args.json))
     except SimulationStopped as stopped:  # keep the records up to the failed step
         if out is not None:
             stopped.result.to_parquet(out)  # type: ignore[attr-defined]
             print(f"wsancvx simulate: records of steps 1-{stopped.step - 1} written to "
                   f"{out}", file=sys.stderr)
         raise
+    finally:
+        if executor is not None:
+            executor.close()
     if out is not None:
         result.to_parquet(out)
     summary = result.summary()
