@@ -81,7 +81,7 @@ def _instance_suffix(folder: Path) -> str:
     try:
         first_step_problem(_scenario(30)).save(probe)
         return ".npz" if probe.read_bytes()[:2] == b"PK" else ".json"
-    except Exception:  # noqa: BLE001 - any failure means: no binary container
+    except Exception:  # any failure means: no binary container
         return ".json"
     finally:
         probe.unlink(missing_ok=True)
@@ -333,7 +333,8 @@ COLUMNS = {
     "build": [("build_s", "build (s)"), ("subsystems", "subsystems")],
     "instance": [("problem_s", "PP(1) (s)"), ("write_s", "write (s)"), ("read_s", "read (s)"),
                  ("file_mb", "file (MiB)"), ("format", "format")],
-    "lda": [("cold_s", "cold: compile + layout (s)"), ("warm_s", "warm step (s)"), ("status", "status")],
+    "lda": [("cold_s", "cold: compile + layout (s)"), ("warm_s", "warm step (s)"),
+            ("status", "status")],
     "clarabel": [("solve_s", "solve (s)"), ("status", "status")],
     "ipopt": [("solve_s", "solve (s)"), ("status", "status")],
     "loop": [("loop_s", "loop (s)"), ("per_step_s", "per step (s)"), ("statuses", "statuses")],
