@@ -180,3 +180,18 @@ def test_scaled_network_stores_only_blocks() -> None:
     assert isinstance(rec.P, BlockCovariance)
     assert rec.P.nbytes() < 8 * sc.n_p**2 / 50  # Σ n_b² is a small part of n_p²
     assert dense_measurement_matrix(sc).shape[0] == len(run.z[0])
+
+
+def test_cholesky_inverse_is_scipys_cho_solve_bit_for_bit() -> None:
+    from scipy.linalg import cho_factor, cho_solve
+
+    from wsancvx.estimation.numerics import cholesky_inverse, symmetrize
+
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 7, 20):
+        M = rng.standard_normal((n, n))
+        S = symmetrize(M @ M.T + 1e-3 * np.eye(n))
+        expected = symmetrize(cho_solve(cho_factor(S, lower=True), np.eye(n)))
+        assert np.array_equal(cholesky_inverse(S), expected)
+    with pytest.raises(np.linalg.LinAlgError):
+        cholesky_inverse(-np.eye(2))

@@ -213,9 +213,10 @@ def initial_conditions(
     return x, symmetrize(P)
 
 
-def reading_coefficients(scenario: Scenario) -> FloatArray:
+def reading_coefficients(scenario: Scenario, pairs: tuple[IntArray, IntArray] | None = None
+                         ) -> FloatArray:
     """c_p^j of each scalar reading (``measurement_pairs`` order), from a dense or sparse C."""
-    sensors, pois = scenario.measurement_pairs()
+    sensors, pois = scenario.measurement_pairs() if pairs is None else pairs
     C = scenario.C
     if sparse.issparse(C):
         return np.asarray(sparse.csr_array(C)[sensors, pois], dtype=float).ravel()
@@ -275,10 +276,12 @@ def information_update(x_pred: FloatArray, P_pred: FloatArray, C: FloatArray, z:
     return P @ (Y_pred @ x_pred + (C.T / r) @ z), P, Y
 
 
-def readings_by_state(scenario: Scenario) -> tuple[IntArray, IntArray]:
+def readings_by_state(scenario: Scenario, pairs: tuple[IntArray, IntArray] | None = None
+                      ) -> tuple[IntArray, IntArray]:
     """Readings grouped by state: ``order[starts[p]:starts[p + 1]]`` are the indices into z
-    of the readings of state p, ordered by sensor index (one sort for the whole network)."""
-    sensors, pois = scenario.measurement_pairs()
+    of the readings of state p, ordered by sensor index (one sort for the whole network).
+    ``pairs`` is ``scenario.measurement_pairs()`` when the caller has it."""
+    sensors, pois = scenario.measurement_pairs() if pairs is None else pairs
     order = np.lexsort((sensors, pois)).astype(np.int64)
     starts = np.searchsorted(pois[order], np.arange(scenario.n_p + 1)).astype(np.int64)
     return order, starts
@@ -435,10 +438,10 @@ class FederatedKF:
         sensors, pois = scenario.measurement_pairs()
         self._m = len(pois)
         self._pois = pois
-        self._coef = reading_coefficients(scenario)
+        self._coef = reading_coefficients(scenario, (sensors, pois))
         self._orphan = self.topology.owner[sensors] < 0
         self._readmission = Readmission(self._m, readmit_growth)
-        groups = readings_by_state(scenario)
+        groups = readings_by_state(scenario, (sensors, pois))
         self._position = np.empty(scenario.n_p, dtype=np.int64)  # state -> place in its sub
         for sub in scenario.subsystems:
             self._position[sub.states] = np.arange(len(sub.states))
@@ -547,7 +550,7 @@ class FederatedKF:
             unseen_states=np.flatnonzero(~seen), n_used=int(work.used.sum()),
             local_filters=self.local_filters, messages=self.topology.messages,
             diverging_states=np.flatnonzero(self._diverging | work.repairs.touched),
-            inconsistent_states=reading_states(self.scenario, self._readmission.persistent()),
+            inconsistent_states=np.unique(self._pois[self._readmission.persistent()]),
             repairs=work.repairs.count,
         )
 

@@ -26,7 +26,8 @@ Fallbacks (counted)
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, null_space, schur
+from scipy.linalg import null_space, schur
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from wsancvx.errors import EstimationError
 from wsancvx.typing import BoolArray, FloatArray
@@ -46,6 +47,26 @@ def symmetrize(M: FloatArray) -> FloatArray:
     return 0.5 * (M + M.T)
 
 
+def cholesky_inverse(S: FloatArray) -> FloatArray:
+    """Inverse of a symmetric matrix through its lower Cholesky factor (LAPACK potrf and
+    potrs: what scipy's cho_factor / cho_solve call, without their per-call checks, which
+    cost more than the factorisation of the small blocks a filter step inverts by the
+    thousand).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When ``S`` is not numerically positive definite.
+    """
+    c, info = dpotrf(S, lower=1, clean=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"potrf: info {info} (not positive definite)")
+    x, info = dpotrs(c, np.eye(S.shape[0]), lower=1)
+    if info != 0:  # pragma: no cover - potrs fails only on invalid arguments
+        raise np.linalg.LinAlgError(f"potrs: info {info}")
+    return symmetrize(x)
+
+
 def inv_pd(M: FloatArray, what: str = "covariance") -> FloatArray:
     """Inverse of a symmetric positive-definite matrix through its Cholesky factor.
 
@@ -56,11 +77,12 @@ def inv_pd(M: FloatArray, what: str = "covariance") -> FloatArray:
     """
     if M.size == 0:
         return M.copy()
+    if not np.all(np.isfinite(M)):
+        raise EstimationError(what, "not positive definite (contains non-finite numbers)")
     try:
-        factor = cho_factor(symmetrize(M), lower=True, check_finite=True)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+        return cholesky_inverse(symmetrize(np.asarray(M, dtype=float)))
+    except np.linalg.LinAlgError as exc:
         raise EstimationError(what, f"not positive definite ({exc})") from exc
-    return symmetrize(cho_solve(factor, np.eye(M.shape[0])))
 
 
 class Repairs:
@@ -76,8 +98,7 @@ class Repairs:
             return M.copy()
         if np.all(np.isfinite(M)):
             try:
-                factor = cho_factor(symmetrize(M), lower=True)
-                return symmetrize(cho_solve(factor, np.eye(M.shape[0])))
+                return cholesky_inverse(symmetrize(M))
             except np.linalg.LinAlgError:
                 pass
         self._note(states)
