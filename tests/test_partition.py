@@ -153,3 +153,17 @@ def test_cli_solve_with_chunks_and_option_errors(tmp_path: Path,
     assert "--scheduler" in capsys.readouterr().err
     with pytest.raises(Exception, match="chunks"):
         PartitionedMethod("lda", chunks=0)
+
+
+def test_split_is_reused_while_the_structure_holds() -> None:
+    pb = problem(100)
+    method = PartitionedMethod("lda", chunks=3)
+    first = method.solve(pb)
+    split = method._split
+    again = method.solve(pb.replace(x_hat=pb.x_hat + 0.1), warm_start=first)
+    assert method._split is split  # same A, B objects and delay supports
+    fresh = PartitionedMethod("lda", chunks=3).solve(pb.replace(x_hat=pb.x_hat + 0.1),
+                                                     warm_start=first)
+    assert np.array_equal(again.u, fresh.u)  # type: ignore[arg-type]
+    method.solve(pb.replace(delay=None))
+    assert method._split is not split  # the delay supports changed: split again

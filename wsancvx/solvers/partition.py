@@ -118,8 +118,46 @@ def _groups(poi_label: IntArray, act_label: IntArray, chunks: int) -> list[IntAr
     return merged
 
 
-def partition(problem: PrimalProblem, chunks: int) -> list[Chunk]:
+@dataclass(frozen=True)
+class _Split:
+    """The index sets of a partition and the chunks' A and B blocks, reusable while A, B and
+    the delay rows' supports stay the same (a closed loop's steps): the blocks are then the
+    same array objects, so the sub-problems' per-array memos (sparse forms, norms) hit."""
+
+    A: Any
+    B: Any
+    support: bytes
+    index: list[tuple[IntArray, IntArray, IntArray]]
+    blocks: list[tuple[Any, Any]]
+
+
+def _support(problem: PrimalProblem) -> bytes:
+    indptr, cols, _, _ = problem.delay_csr
+    poi = problem.delay.poi if problem.delay is not None else np.zeros(0, dtype=np.int64)
+    return b"|".join(np.ascontiguousarray(a, dtype=np.int64).tobytes()
+                     for a in (indptr, cols, poi))
+
+
+def _split(problem: PrimalProblem, chunks: int) -> _Split:
+    poi_label, act_label = subsystem_labels(problem)
+    row_label = (poi_label[problem.delay.poi] if problem.delay is not None
+                 else np.zeros(0, dtype=np.int64))
+    index, blocks = [], []
+    for group in _groups(poi_label, act_label, chunks):
+        pois = np.flatnonzero(np.isin(poi_label, group)).astype(np.int64)
+        acts = np.flatnonzero(np.isin(act_label, group)).astype(np.int64)
+        rows = np.flatnonzero(np.isin(row_label, group)).astype(np.int64)
+        index.append((pois, acts, rows))
+        blocks.append((_take(problem.A, pois, pois), _take(problem.B, pois, acts)))
+    return _Split(problem.A, problem.B, _support(problem), index, blocks)
+
+
+def partition(problem: PrimalProblem, chunks: int, reuse: _Split | None = None
+              ) -> list[Chunk]:
     """Split PP into at most ``chunks`` independent sub-problems (module docstring).
+
+    ``reuse`` is a previous split (:func:`split_of`), used when A, B (the same objects) and
+    the delay supports are unchanged.
 
     Raises
     ------
@@ -132,20 +170,27 @@ def partition(problem: PrimalProblem, chunks: int) -> list[Chunk]:
         everything = (np.arange(problem.n_p), np.arange(problem.n_a),
                       np.arange(problem.m_delay))
         return [Chunk(0, *everything, problem)]  # type: ignore[arg-type]
-    poi_label, act_label = subsystem_labels(problem)
-    row_label = (poi_label[problem.delay.poi] if problem.delay is not None
-                 else np.zeros(0, dtype=np.int64))
-    out = []
-    for index, group in enumerate(_groups(poi_label, act_label, chunks)):
-        pois = np.flatnonzero(np.isin(poi_label, group)).astype(np.int64)
-        acts = np.flatnonzero(np.isin(act_label, group)).astype(np.int64)
-        rows = np.flatnonzero(np.isin(row_label, group)).astype(np.int64)
-        out.append(Chunk(index, pois, acts, rows, _sub_problem(problem, pois, acts, rows)))
-    return out
+    split = reuse if reuse is not None and _reusable(reuse, problem) else _split(problem,
+                                                                                 chunks)
+    return [Chunk(i, pois, acts, rows, _sub_problem(problem, pois, acts, rows, A, B))
+            for i, ((pois, acts, rows), (A, B)) in enumerate(zip(split.index, split.blocks,
+                                                                 strict=True))]
+
+
+def _reusable(split: _Split, problem: PrimalProblem) -> bool:
+    return (split.A is problem.A and split.B is problem.B
+            and split.support == _support(problem))
+
+
+def split_of(problem: PrimalProblem, chunks: int, previous: _Split | None) -> _Split:
+    """The split of ``problem`` into ``chunks``: ``previous`` when still valid."""
+    if previous is not None and _reusable(previous, problem):
+        return previous
+    return _split(problem, chunks)
 
 
 def _sub_problem(problem: PrimalProblem, pois: IntArray, acts: IntArray,
-                 rows: IntArray) -> PrimalProblem:
+                 rows: IntArray, A: Any, B: Any) -> PrimalProblem:
     delay = None
     if problem.delay is not None:
         local = np.full(problem.n_p, -1, dtype=np.int64)
@@ -154,7 +199,7 @@ def _sub_problem(problem: PrimalProblem, pois: IntArray, acts: IntArray,
         delay = DelayRows(coef=_take(d.coef, rows, acts), T_th=d.T_th[rows], T_d=d.T_d,
                           poi=local[d.poi[rows]])
     return PrimalProblem(
-        A=_take(problem.A, pois, pois), B=_take(problem.B, pois, acts),
+        A=A, B=B,
         x_hat=problem.x_hat[pois], x_star=problem.x_star[pois], alpha=problem.alpha,
         dt=problem.dt, k_p=problem.k_p, u_min=problem.u_min[acts],
         u_max=problem.u_max[acts], E_res=problem.E_res[acts], delay=delay,
@@ -347,6 +392,7 @@ class PartitionedMethod(Method):
         if self.chunks < 1:
             raise ConfigError("chunks", f"must be >= 1, got {self.chunks}")
         self._id = uuid.uuid4().hex
+        self._split: _Split | None = None
         self.last_timing: dict[str, Any] = {}
 
     def declared_options(self) -> Mapping[str, Option]:
@@ -355,7 +401,9 @@ class PartitionedMethod(Method):
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         wall = time.perf_counter()
-        parts = partition(problem, self.chunks)
+        if self.chunks > 1 and problem.n_p:
+            self._split = split_of(problem, self.chunks, self._split)
+        parts = partition(problem, self.chunks, self._split)
         split = time.perf_counter() - wall
         tasks = [ChunkTask((self._id, c.index), self.method, self.method_options, c.problem,
                            _warm_chunk(warm_start, c)) for c in parts]
