@@ -105,8 +105,9 @@ class CentralizedKF:
         sc = self.scenario
         z, u = check_inputs(sc, z, u_prev, self._H.shape[0])
         Bu = sc.B @ u
-        x_pred = sc.A @ self._x + Bu
-        P_pred = symmetrize(sc.A @ self._P @ sc.A.T + sc.Q)
+        A = sc.A.toarray()  # the global filter is dense (O(n_p³) a step) anyway
+        x_pred = A @ self._x + Bu
+        P_pred = symmetrize(A @ self._P @ A.T + sc.Q)
         available = np.isfinite(z)
         outlier = np.zeros(len(z), dtype=bool)
         if self.isolate and available.any():
@@ -139,7 +140,7 @@ class CentralizedKF:
         pending = self._readmission.pending(tested)
         if pending.any():
             consistent[pending] = shadow_passes(
-                self._x, self._P, self.scenario.A, Bu, self.scenario.Q, H_a[pending],
+                self._x, self._P, self.scenario.A.toarray(), Bu, self.scenario.Q, H_a[pending],
                 self._readmission.previous(tested[pending]), z[tested[pending]], r_a[pending],
                 self.chi2_alpha)
         flagged = self._readmission.gate(tested, flagged, variance, consistent, z[available],

@@ -68,7 +68,7 @@ class PIDNNController:
     def reset(self, scenario: Scenario) -> None:
         """Initialise every network from the PID law."""
         n_a = scenario.n_a
-        B = np.abs(scenario.B)
+        B = np.abs(scenario.B.toarray())  # a dense baseline: small networks
         served = B.sum(axis=0)
         self._mix = np.divide(B, served, out=np.zeros_like(B), where=served > 0)  # n_p × n_a
         self._active = served > 0

@@ -178,7 +178,7 @@ def _delay_support(problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
     """(coef, budget) of the delay rows (empty without rows)."""
     if problem.delay is None:
         return np.zeros((0, problem.n_a)), np.zeros(0)
-    return problem.delay.coef, problem.delay.T_th - problem.delay.T_d
+    return problem.delay.coef.toarray(), problem.delay.T_th - problem.delay.T_d
 
 
 def _delay_of(problem: PrimalProblem, u: FloatArray) -> FloatArray:
@@ -316,7 +316,7 @@ def ipopt_reference(problem: PrimalProblem, tol: float = 1e-12
     start = _feasible_start(problem)
     v = ca.SX.sym("v", problem.n_a)
     u = ca.DM(d) * v
-    residual = ca.DM(problem.A @ problem.x_hat - problem.x_star) + ca.DM(problem.B) @ u
+    residual = ca.DM(problem.A @ problem.x_hat - problem.x_star) + ca.DM(problem.B.toarray()) @ u
     J = ca.sumsqr(residual) + problem.alpha * problem.dt * problem.k_p * ca.sumsqr(u)
     coef, budget = _delay_support(problem)
     rows = []
@@ -362,7 +362,7 @@ def plain_cvxpy(problem: PrimalProblem) -> list[tuple[FloatArray, FloatArray]]:
 
     u = cp.Variable(problem.n_a)
     ew = problem.dt * problem.k_p
-    J = cp.sum_squares(problem.A @ problem.x_hat + problem.B @ u - problem.x_star) + (
+    J = cp.sum_squares(problem.A @ problem.x_hat + problem.B.toarray() @ u - problem.x_star) + (
         problem.alpha * ew * cp.sum_squares(u))
     constraints: list[cp.Constraint] = [u >= problem.u_min, u <= problem.u_max,
                                         ew * cp.square(u) <= problem.E_res]

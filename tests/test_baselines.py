@@ -212,7 +212,7 @@ def test_actuator_without_energy_is_held_at_zero(method):
     # A depleted battery (E_res = 0) leaves no interior in that output: it must be fixed.
     problem = instance("paper/0")
     assert problem.delay is not None
-    idle = int(np.flatnonzero(problem.delay.coef.max(axis=0) == 0)[0])
+    idle = int(np.flatnonzero(problem.delay.coef.toarray().max(axis=0) == 0)[0])
     energy = problem.E_res.copy()
     energy[idle] = 0.0
     problem = problem.replace(E_res=energy)

@@ -307,7 +307,7 @@ def test_every_optimal_claim_is_within_1e6_of_the_known_optimum(method: str,
 
 def _box_optimum(pp: PrimalProblem) -> FloatArray:
     """The separable optimum without delay rows: the free minimiser clipped into the box."""
-    b = np.diag(pp.B)
+    b = np.diag(pp.B.toarray())
     free = -b * pp.offset / (b**2 + pp.alpha * pp.energy_weight)
     lo, hi = pp.box
     return np.clip(free, lo, hi)

@@ -209,7 +209,8 @@ def textbook_kf(sc: Scenario, z: np.ndarray, u: np.ndarray, x0: np.ndarray, P0: 
                 r: np.ndarray, dtype: type = np.float64) -> list[tuple[np.ndarray, np.ndarray]]:
     """An independent reference: the covariance-form KF of any textbook, readings processed
     one scalar at a time (no matrix inverse, so it also runs in np.longdouble)."""
-    A, B, Q = (np.asarray(M, dtype=dtype) for M in (sc.A, sc.B, sc.Q))
+    A, B, Q = (np.asarray(M.toarray() if hasattr(M, "toarray") else M, dtype=dtype)
+               for M in (sc.A, sc.B, sc.Q))
     H = np.asarray(sc.measurement_matrix(), dtype=dtype)
     x, P = np.asarray(x0, dtype=dtype), np.asarray(P0, dtype=dtype)
     out = []
@@ -252,7 +253,7 @@ def test_undetectable_mode_is_bounded_flagged_and_the_rest_stays_exact() -> None
         assert rel(rf.x_hat, rc.x_hat) < 1e-6 and rel(rf.P, rc.P) < 1e-6
     flagged = rf.diverging_states
     assert list(flagged) == list(rc.diverging_states) and len(flagged) >= 1
-    w = np.abs(np.linalg.eigvals(sc.A[np.ix_(flagged, flagged)]))
+    w = np.abs(np.linalg.eigvals(sc.A.toarray()[np.ix_(flagged, flagged)]))
     assert w.max() > 1.5  # the unstable mode lives on the flagged states
     others = np.setdiff1d(np.arange(sc.n_p), flagged)
     assert rel(rf.x_hat[others], rc.x_hat[others]) < 1e-9
@@ -333,7 +334,7 @@ def test_loop_keeps_records_when_a_step_fails() -> None:
 
 
 def only_sensor_of_unstable_mode(sc: Scenario) -> int:
-    w, V = np.linalg.eig(sc.A)
+    w, V = np.linalg.eig(sc.A.toarray())
     mode = np.real(V[:, np.argmax(np.abs(w))])
     H = sc.measurement_matrix()
     sensors = np.unique(sc.measurement_pairs()[0][np.abs(H @ mode) > 1e-9])

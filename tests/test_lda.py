@@ -114,7 +114,8 @@ def _topology(result):
 
 def _coupling(problem) -> np.ndarray:
     """The coupling graph, from B alone: j and k are neighbours when b_j'b_k != 0."""
-    gram = problem.B.T @ problem.B
+    B = problem.B.toarray()
+    gram = B.T @ B
     return (gram != 0) & ~np.eye(problem.n_a, dtype=bool)
 
 
@@ -122,7 +123,7 @@ def _expected_setup(problem, label, coupled) -> tuple[np.ndarray, np.ndarray]:
     """Set-up messages and floats each actuator sends: to each neighbour the entries of its
     column on the POIs they share, to its head (first actuator of its subsystem) the whole
     column (one message, also when the head is a neighbour)."""
-    support = problem.B != 0
+    support = problem.B.toarray() != 0
     messages = np.zeros(problem.n_a, dtype=np.int64)
     floats = np.zeros(problem.n_a, dtype=np.int64)
     for j in range(problem.n_a):
@@ -164,7 +165,7 @@ def test_ledger_counts_match_the_topology():
     np.testing.assert_array_equal(by_phase["outer"]["sent_messages"], expected_sent)
     np.testing.assert_array_equal(by_phase["outer"]["received_messages"], expected_sent)
     # a bundle: the member's output, curvature, gradient, status, two shares + its row terms
-    coef = problem.delay.coef
+    coef = problem.delay.coef.toarray()
     rows_j = np.count_nonzero(coef[np.count_nonzero(coef, axis=1) > 1], axis=0)
     member = ~head & (size_j > 1)
     np.testing.assert_array_equal(np.asarray(by_phase["outer"]["sent_floats"])[member],

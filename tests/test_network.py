@@ -238,7 +238,8 @@ def test_setup_messages_equal_the_ledgers_setup_phase(paper_lda):
     scenario, problem, ledger = paper_lda
     net = build_network(scenario)
     groups = subsystem_actuators(scenario)
-    msgs = setup_messages(net, groups, np.count_nonzero(problem.B, axis=0), B=problem.B)
+    msgs = setup_messages(net, groups, np.count_nonzero(problem.B.toarray(), axis=0),
+                          B=problem.B)
     setup = ledger["by_phase"]["setup"]
     assert len(msgs) == setup["sent_messages"] > 0
     assert sum(m.floats for m in msgs) == setup["sent_floats"]
@@ -256,7 +257,7 @@ def test_inner_rounds_times_the_pattern_equal_the_ledgers_inner_phase(paper_lda)
     net = build_network(scenario)
     groups = subsystem_actuators(scenario)
     # each actuator to each actuator of its group it shares a POI with, and to no other
-    coupled = (problem.B.T @ problem.B) != 0
+    coupled = (problem.B.T @ problem.B).toarray() != 0
     np.fill_diagonal(coupled, False)
     per_round = [len(inner_messages(net, [g], B=problem.B)) for g in groups]
     assert per_round == [int(coupled[np.ix_(g, g)].sum()) for g in groups]
@@ -283,7 +284,8 @@ def test_outer_bundles_carry_what_the_ledger_counts(paper_lda):
     scenario, problem, ledger = paper_lda
     net = build_network(scenario)
     groups = subsystem_actuators(scenario)
-    coef = problem.delay.coef if problem.delay is not None else np.zeros((0, scenario.n_a))
+    coef = (problem.delay.coef.toarray() if problem.delay is not None
+            else np.zeros((0, scenario.n_a)))
     multi = coef[np.count_nonzero(coef, axis=1) > 1]
     rows = np.count_nonzero(multi, axis=0)
     outer = ledger["per_actuator_by_phase"]["outer"]
@@ -344,7 +346,7 @@ def test_centralized_step_is_gather_plus_scaled_solve_plus_broadcast():
     assert step.solve_s == pytest.approx(0.008, rel=1e-15)
     assert step.time_s == pytest.approx(step.gather.time_s + 0.008 + step.broadcast.time_s)
     gather = gather_messages(scenario, net)
-    readings = np.count_nonzero(scenario.C, axis=1)
+    readings = np.count_nonzero(scenario.C.toarray(), axis=1)
     assert len(gather) == np.count_nonzero(readings) + scenario.n_a
     assert sum(m.floats for m in gather) == readings.sum() + scenario.n_a
     # everything is within one hop and one interference range here: the frames share the

@@ -47,7 +47,7 @@ def test_objective_split_and_gradient_match_finite_differences():
 def test_delay_terms_infinite_when_an_output_with_a_coefficient_is_zero():
     pp = small_problem()
     u = np.full(4, 5.0)
-    j = int(np.flatnonzero(pp.delay.coef[0] > 0)[0])
+    j = int(np.flatnonzero(pp.delay.coef.toarray()[0] > 0)[0])
     u[j] = 0.0
     assert np.isinf(pp.delay_values(u)[0])
     assert np.isinf(pp.max_violation(u))
@@ -58,9 +58,11 @@ def test_json_round_trip(tmp_path):
     path = tmp_path / "pp.json"
     pp.save(path)
     back = PrimalProblem.load(path)
-    for name in ("A", "B", "x_hat", "x_star", "u_min", "u_max", "E_res"):
+    for name in ("A", "B"):
+        np.testing.assert_array_equal(getattr(back, name).toarray(), getattr(pp, name).toarray())
+    for name in ("x_hat", "x_star", "u_min", "u_max", "E_res"):
         np.testing.assert_array_equal(getattr(back, name), getattr(pp, name))
-    np.testing.assert_array_equal(back.delay.coef, pp.delay.coef)
+    np.testing.assert_array_equal(back.delay.coef.toarray(), pp.delay.coef.toarray())
     np.testing.assert_array_equal(back.delay.poi, pp.delay.poi)
     assert back.objective(np.ones(4)) == pp.objective(np.ones(4))
 

@@ -34,7 +34,7 @@ def test_generator_is_reproducible_and_spans_decades():
     again = generate(seed=3, count=20, dense_sizes=())
     for first, second in zip(SUBSET, again, strict=True):
         assert first.name == second.name
-        np.testing.assert_array_equal(first.problem.B, second.problem.B)
+        np.testing.assert_array_equal(first.problem.B.toarray(), second.problem.B.toarray())
         np.testing.assert_array_equal(first.problem.E_res, second.problem.E_res)
     families = {case.family for case in SUBSET}
     assert families == {"scaled", "box", "infeasible"}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import sparse
 
 from wsancvx.errors import ConfigError
 from wsancvx.problem import DelayRows
@@ -29,6 +30,7 @@ def test_matrices_follow_table_one_on_a_hand_made_layout():
     cfg = ScenarioConfig(n_a=1, n_s=1, n_p=2)
     poi = np.array([[0.0, 0.0], [1.0, 0.0]])
     A, B, C = system_matrices(cfg, poi, np.array([[0.0, 4.0]]), np.array([[10.0, 0.0]]))
+    A, B, C = A.toarray(), B.toarray(), C.toarray()
     np.testing.assert_allclose(A, [[0.9, 0.5], [0.5, 0.9]])  # 1 - 1/2 off the diagonal
     np.testing.assert_allclose(B, [[0.5], [0.55]])  # 1 - 10/20, 1 - 9/20
     np.testing.assert_allclose(C[0, 0], 1 - 4 / 5)
@@ -37,7 +39,7 @@ def test_matrices_follow_table_one_on_a_hand_made_layout():
 
 def test_same_seed_same_scenario_and_different_seed_differs():
     a, b = build_scenario(seed=5), build_scenario(seed=5)
-    np.testing.assert_array_equal(a.B, b.B)
+    np.testing.assert_array_equal(a.B.toarray(), b.B.toarray())
     assert not np.array_equal(a.poi_xy, build_scenario(seed=6).poi_xy)
 
 
@@ -84,9 +86,10 @@ def test_decomposition_is_independent_and_complete():
     for sub in subs:
         others = np.setdiff1d(np.arange(scenario.n_p), sub.states)
         # No coupling through A, no shared actuators, across subsystems.
-        assert np.all(scenario.A[np.ix_(sub.states, others)] == 0)
-        assert np.all(scenario.B[np.ix_(others, sub.actuators)] == 0)
-        np.testing.assert_array_equal(sub.B, scenario.B[np.ix_(sub.states, sub.actuators)])
+        A, B = scenario.A.toarray(), scenario.B.toarray()
+        assert np.all(A[np.ix_(sub.states, others)] == 0)
+        assert np.all(B[np.ix_(others, sub.actuators)] == 0)
+        np.testing.assert_array_equal(sub.B, B[np.ix_(sub.states, sub.actuators)])
         assert np.all(owner[sub.states] == sub.index)
 
 
@@ -94,7 +97,7 @@ def test_decompose_on_a_hand_made_chain():
     A = np.eye(4) * 0.9
     A[0, 1] = A[1, 0] = 0.2
     B = np.array([[0, 0], [0, 0], [1, 0], [0.5, 0]], dtype=float)
-    subs = decompose(A, B)
+    subs = decompose(sparse.csr_array(A), sparse.csr_array(B))
     groups = sorted(tuple(s.states) for s in subs)
     assert groups == [(0, 1), (2, 3)]
     assert [list(s.actuators) for s in subs if 2 in s.states] == [[0]]
@@ -113,12 +116,13 @@ def test_event_tracker_follows_definition_3_1():
 def test_delay_rows_follow_table_one_delay_model():
     scenario = build_scenario(seed=0)
     problem = first_step_problem(scenario)
-    coef = delay_coefficients(scenario, scenario.x_star - 0.0)
+    coef = delay_coefficients(scenario, scenario.x_star - 0.0).toarray()
     d = scenario.poi_actuator_distance
     i = int(problem.delay.poi[0])
-    j = int(np.flatnonzero(scenario.B[i])[0])
+    B = scenario.B.toarray()
+    j = int(np.flatnonzero(B[i])[0])
     assert coef[i, j] == pytest.approx(scenario.eta[j] * 2.0 * d[i, j] * 25.0 / 1.0)
-    assert np.all(coef[scenario.B == 0] == 0)
+    assert np.all(coef[B == 0] == 0)
     # T_th (table1): mean over POIs of max over actuators of k_t d e / (k_p ū²), plus T_d.
     expected = np.mean(np.max(2.0 * d * 25.0 / 2500.0, axis=1)) + 2.0
     assert problem.delay.T_th[0] == pytest.approx(expected)

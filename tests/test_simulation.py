@@ -95,7 +95,8 @@ def test_model_mismatch_has_the_requested_index():
     mismatch = ModelMismatch(g_d=3.0, seed=2)
     assert mismatch.index(SCENARIO) == pytest.approx(3.0)
     A_t, B_t = mismatch.perturb(SCENARIO)
-    assert np.all((A_t != 0) == (SCENARIO.A != 0)) and np.all((B_t != 0) == (SCENARIO.B != 0))
+    assert np.all((A_t.toarray() != 0) == (SCENARIO.A.toarray() != 0)) and np.all(
+        (B_t.toarray() != 0) == (SCENARIO.B.toarray() != 0))
 
 
 def test_infeasible_steps_are_relaxed_and_counted():

@@ -37,19 +37,22 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--method", default="clarabel")
     demo.set_defaults(run=commands.cmd_demo)
 
-    solve = subparsers.add_parser("solve", help="solve a wsancvx-pp-v1 instance file")
-    solve.add_argument("instance", help="path of the JSON instance")
+    solve = subparsers.add_parser("solve", help="solve an instance file (wsancvx-pp-v1/v2)")
+    solve.add_argument("instance", help="path of the instance (.json, or .npz for v2)")
     solve.add_argument("--method", default="clarabel", help="see `wsancvx methods`")
     solve.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                        help="method option (repeatable), value parsed as JSON")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
     solve.set_defaults(run=commands.cmd_solve)
 
-    export = subparsers.add_parser("export-instance", help="write PP(k) of a preset as JSON")
+    export = subparsers.add_parser("export-instance", help="write PP(k) of a preset")
     add_scenario_options(export)
     export.add_argument("--step", type=positive_int, default=1,
                         help="control step k >= 1 (default 1)")
-    export.add_argument("-o", "--output", required=True, help="file to write (atomically)")
+    export.add_argument("-o", "--output", required=True,
+                        help="file to write (atomically): .npz is the binary v2 container")
+    export.add_argument("--format", choices=("auto", "v1", "v2"), default="auto",
+                        help="auto: v2 for .npz or more than 1000 POIs/actuators, else v1")
     export.add_argument("--force", action="store_true", help="replace an existing file")
     export.set_defaults(run=commands.cmd_export)
 

@@ -16,7 +16,6 @@ from wsancvx.cli.common import (
     scenario_from_args,
 )
 from wsancvx.errors import ProblemError, WsancvxError
-from wsancvx.fileio import write_atomic
 
 
 def result_rows(result: Any) -> list[tuple[str, str]]:
@@ -88,18 +87,21 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from wsancvx.problem.fileformat import choose_format
     from wsancvx.simulation.noise_free import problem_at_step
 
     target = output_file(args.output, args.force)
+    choose_format(target, 0, 0, args.format)  # refuse v1 with .npz before the work starts
     scenario = scenario_from_args(args)
     problem = problem_at_step(scenario, args.step)
     problem.meta.update({"preset": args.preset, "step": args.step})
-    write_atomic(target, json.dumps(problem.to_dict()))
+    written = problem.save(target, args.format)
     feasibility = problem.feasibility()
     verdict = ("feasible" if feasibility.feasible
-               else f"INFEASIBLE rows {feasibility.infeasible_rows}")
-    print(f"wrote {args.output}: n_a = {problem.n_a}, n_p = {problem.n_p}, "
-          f"{problem.m_delay} delay rows, {verdict}")
+               else f"INFEASIBLE rows {feasibility.infeasible_rows[:10]}"
+               + (" ..." if len(feasibility.infeasible_rows) > 10 else ""))
+    print(f"wrote {args.output} (wsancvx-pp-{written}): n_a = {problem.n_a}, "
+          f"n_p = {problem.n_p}, {problem.m_delay} delay rows, {verdict}")
     return EXIT_OK
 
 

@@ -83,7 +83,7 @@ def gather_messages(scenario: Scenario, network: Network,
     """Every sensor's readings and every actuator's state, to the sink."""
     sink = network.require_sink()
     _check_matches(scenario, network)
-    readings = np.count_nonzero(scenario.C, axis=1)
+    readings = np.diff(scenario.C.indptr)
     messages = [Message(network.sensor(i), sink, int(readings[i]))
                 for i in range(scenario.n_s) if readings[i] > 0]
     if actuator_state_floats > 0:

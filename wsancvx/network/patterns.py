@@ -32,6 +32,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import sparse
 
 from wsancvx.network.rounds import Message
 from wsancvx.network.topology import Network
@@ -56,10 +57,10 @@ def _ready(network: Network, compute: bool) -> float:
     return float(network.config.actuator_update_s) if compute else 0.0
 
 
-def _coupled(B: FloatArray) -> tuple[IntArray, BoolArray]:
+def _coupled(B: FloatArray | sparse.sparray) -> tuple[IntArray, BoolArray]:
     """POIs each pair of actuators shares, and which pairs are coupled (b_j'b_k != 0, the
     off-diagonal non-zeros of the Gram matrix that LDA's inner update reads)."""
-    B = np.asarray(B, dtype=np.float64)
+    B = B.toarray() if isinstance(B, sparse.sparray) else np.asarray(B, dtype=np.float64)
     support = (B != 0).astype(np.int64)
     coupled = (B.T @ B) != 0
     np.fill_diagonal(coupled, False)

@@ -54,7 +54,7 @@ def unreachable_pois(scenario: Scenario) -> IntArray:
 
 def idle_sensors(scenario: Scenario) -> IntArray:
     """Sensors with no POI within r_s (they take no reading and send no report)."""
-    return np.flatnonzero(~np.any(scenario.C != 0, axis=1)).astype(np.int64)
+    return np.flatnonzero(np.diff(scenario.C.indptr) == 0).astype(np.int64)
 
 
 def voronoi_cells(

@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 from scipy.optimize import nnls
+from scipy.sparse.csgraph import connected_components
 
 from wsancvx.problem.primal import PrimalProblem
 from wsancvx.typing import FloatArray
@@ -140,22 +142,50 @@ def estimate_multipliers(problem: PrimalProblem, u: FloatArray) -> tuple[FloatAr
     if len(active_e) + len(active_t) == 0:
         return lam_e, lam_t
     free = ~np.any(_active_bounds(problem, u, 1e-7), axis=0)
-    columns = []
-    for j in active_e:
-        col = np.zeros(problem.n_a)
-        col[j] = 2.0 * problem.energy_weight * u[j]
-        columns.append(col)
+    # columns: one per active row, the row's gradient (sparse: an energy row touches one
+    # output, a delay row its own actuators)
+    energy_cols = sparse.csc_array(
+        (2.0 * problem.energy_weight * u[active_e], (active_e, np.arange(len(active_e)))),
+        shape=(problem.n_a, len(active_e)))
     if len(active_t):
-        jac = problem.delay_jacobian(u).toarray()
-        columns.extend(jac[i] for i in active_t)
-    M = np.array(columns).T[free]
+        delay_cols = sparse.csc_array(problem.delay_jacobian(u)[active_t].T)
+        M = sparse.hstack([energy_cols, delay_cols], format="csr")
+    else:
+        M = energy_cols.tocsr()
+    M = M[np.flatnonzero(free)]
     rhs = -problem.gradient(u)[free]
-    if M.size == 0 or not np.all(np.isfinite(M)):
+    if M.shape[0] * M.shape[1] == 0 or not np.all(np.isfinite(M.data)):
         return lam_e, lam_t
-    coeffs, _ = nnls(M, rhs)
+    coeffs = _nnls(sparse.csc_array(M), rhs)
     lam_e[active_e] = coeffs[: len(active_e)]
     lam_t[active_t] = coeffs[len(active_e):]
     return lam_e, lam_t
+
+
+#: Up to this many entries the NNLS fit is one dense solve; above, one solve per
+#: independent block of columns (columns that share no output), the same problem split.
+NNLS_DENSE_ENTRIES = 4_000_000
+
+
+def _nnls(M: sparse.csc_array, rhs: FloatArray) -> FloatArray:
+    """argmin_{c >= 0} ||M c - rhs|| for a sparse M, without forming M densely when large.
+
+    The objective is a sum over the blocks of columns that share no row (and the rows no
+    column touches add a constant), so solving each block alone solves the whole.
+    """
+    rows, cols = M.shape
+    if rows * cols <= NNLS_DENSE_ENTRIES:
+        return np.asarray(nnls(M.toarray(), rhs)[0])
+    pattern = sparse.csr_array(abs(M))
+    _, label = connected_components(pattern.T @ pattern, directed=False)
+    coeffs = np.zeros(cols)
+    order = np.argsort(label, kind="stable")
+    bounds = np.cumsum(np.bincount(label))
+    for block in np.split(order, bounds[:-1]):
+        sub = M[:, block]
+        touched = np.flatnonzero(np.diff(sparse.csr_array(sub).indptr) > 0)
+        coeffs[block] = nnls(sub[touched].toarray(), rhs[touched])[0]
+    return coeffs
 
 
 def certify(

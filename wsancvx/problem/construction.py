@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 
 from wsancvx.problem.primal import DelayRows, PrimalProblem
 from wsancvx.scenario import Scenario
@@ -64,13 +65,20 @@ def control_error(scenario: Scenario, x_hat: ArrayLike) -> FloatArray:
     return scenario.x_star - np.asarray(x_hat, dtype=np.float64)
 
 
-def delay_coefficients(scenario: Scenario, error: FloatArray) -> FloatArray:
-    """coef_ij = η_j k_t d_ij e_i / k_p on the support of B (n_p × n_a); e_i <= 0 gives 0."""
+def delay_coefficients(scenario: Scenario, error: FloatArray) -> sparse.csr_array:
+    """coef_ij = η_j k_t d_ij e_i / k_p on the support of B (n_p × n_a, CSR); e_i <= 0 gives 0.
+
+    Only the pairs of B's support are measured, so the work is linear in B's non-zeros.
+    """
     cfg = scenario.config
-    distance = scenario.poi_actuator_distance
+    pois, actuators, distance = scenario.responsible_distances()
     positive = np.maximum(error, 0.0)
-    coef = (cfg.k_t / cfg.k_p) * distance * scenario.eta[None, :] * positive[:, None]
-    return np.where(scenario.B != 0, coef, 0.0)
+    values = (cfg.k_t / cfg.k_p) * distance * scenario.eta[actuators] * positive[pois]
+    # copies of B's index arrays: eliminate_zeros works in place
+    coef = sparse.csr_array((values, scenario.B.indices.copy(), scenario.B.indptr.copy()),
+                            shape=scenario.B.shape)
+    coef.eliminate_zeros()
+    return coef
 
 
 def delay_threshold(scenario: Scenario, error: FloatArray, rows: NDArray[np.int64],
@@ -89,13 +97,17 @@ def delay_threshold(scenario: Scenario, error: FloatArray, rows: NDArray[np.int6
     if cfg.threshold_rule == "application":
         return float(cfg.T_th_app)
     positive = np.maximum(error, 0.0)
-    u_max = np.full(scenario.n_a, cfg.u_max)
-    t_full = cfg.k_t * scenario.poi_actuator_distance * positive[:, None] / (cfg.k_p * u_max**2)
+    full = cfg.k_p * cfg.u_max**2  # every actuator has the same ū
     if cfg.threshold_rule == "table1":
-        budget = float(np.mean(np.max(t_full, axis=1)))
+        # max_j of k_t d_ij e_i / (k_p ū²) is at the farthest actuator (e_i >= 0)
+        t_far = cfg.k_t * scenario.farthest_actuator_distance() * positive / full
+        budget = float(np.mean(t_far))
     else:
-        responsible = np.where(scenario.B[rows] != 0, t_full[rows], 0.0)
-        budget = float(np.mean(np.max(responsible, axis=1))) if len(rows) else 0.0
+        pois, _, distance = scenario.responsible_distances()
+        t_resp = cfg.k_t * distance * positive[pois] / full
+        worst = np.zeros(scenario.n_p)  # t >= 0, and a POI without actuator has max 0
+        np.maximum.at(worst, pois, t_resp)
+        budget = float(np.mean(worst[rows])) if len(rows) else 0.0
     return budget + T_d
 
 
@@ -110,7 +122,10 @@ def delay_row_pois(scenario: Scenario, error: FloatArray, onset: BoolArray,
     if mode == "none":
         return np.zeros(0, dtype=np.int64)
     chosen = onset if mode == "onset" else active
-    reachable = np.any((scenario.B != 0) & (scenario.eta[None, :] > 0), axis=1)
+    B = scenario.B
+    working = (scenario.eta[B.indices] > 0).astype(np.int64)
+    reachable = np.add.reduceat(np.append(working, 0), B.indptr[:-1]) > 0
+    reachable &= np.diff(B.indptr) > 0  # reduceat gives a row's neighbour for an empty row
     return np.flatnonzero(chosen & (error > 0) & reachable).astype(np.int64)
 
 

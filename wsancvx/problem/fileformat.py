@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
+from scipy import sparse
 
 from wsancvx.errors import ProblemError
 
@@ -28,10 +30,12 @@ def to_dict(problem: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"format": FORMAT}
     for name in REQUIRED:
         value = getattr(problem, name)
+        if sparse.issparse(value):
+            value = value.toarray()
         out[name] = value.tolist() if isinstance(value, np.ndarray) else value
     if problem.delay is not None:
         out["delay"] = {
-            "coef": problem.delay.coef.tolist(),
+            "coef": problem.delay.coef.toarray().tolist(),
             "T_th": problem.delay.T_th.tolist(),
             "T_d": problem.delay.T_d,
             "poi": problem.delay.poi.tolist(),
@@ -189,3 +193,294 @@ def _delay_fields(raw: Any, n_a: int) -> dict[str, Any]:
             raise ProblemError("delay.poi", f"expected a list of {m} integer POI indices")
     return {"coef": raw["coef"], "T_th": raw["T_th"], "T_d": raw["T_d"],
             "poi": raw.get("poi", list(range(m)))}
+
+
+# ------------------------------------------------------------------------ wsancvx-pp-v2
+#: The sparse format: A, B and the delay coefficients as CSR arrays, in JSON or in ``.npz``.
+FORMAT_V2 = "wsancvx-pp-v2"
+#: Largest n_p or n_a a v2 instance may declare.
+MAX_DIMENSION_V2 = 10_000_000
+#: Largest number of stored entries of one v2 matrix.
+MAX_ENTRIES_V2 = 500_000_000
+#: ``auto`` writes v2 when n_p or n_a exceeds this (a dense v1 file grows as n_p (n_p + n_a)).
+V1_LIMIT = 1000
+#: The suffix of the binary container (anything else is JSON).
+NPZ_SUFFIX = ".npz"
+SCALARS = ("alpha", "dt", "k_p")
+VECTORS = ("x_hat", "x_star", "u_min", "u_max", "E_res")
+CSR_PARTS = ("shape", "indptr", "indices", "data")
+
+
+def choose_format(path: str | Path, n_p: int, n_a: int, requested: str = "auto") -> str:
+    """The format to write: ``"v1"`` or ``"v2"``.
+
+    ``auto`` is v2 for a ``.npz`` path or when n_p or n_a exceeds :data:`V1_LIMIT`, else v1.
+    v1 is JSON only, so ``v1`` with a ``.npz`` path is refused.
+    """
+    binary = Path(path).suffix.lower() == NPZ_SUFFIX
+    if requested not in ("auto", "v1", "v2"):
+        raise ProblemError("format", f"unknown format {requested!r}; use auto, v1 or v2")
+    if requested == "v1" and binary:
+        raise ProblemError("format", "wsancvx-pp-v1 is JSON only; use a .json path or v2")
+    if requested == "auto":
+        return "v2" if binary or max(n_p, n_a) > V1_LIMIT else "v1"
+    return requested
+
+
+def _csr_parts(matrix: Any) -> dict[str, Any]:
+    """shape, indptr, indices, data of a canonical CSR matrix (64-bit indices)."""
+    csr = sparse.csr_array(matrix)
+    return {"shape": np.asarray(csr.shape, dtype=np.int64),
+            "indptr": csr.indptr.astype(np.int64), "indices": csr.indices.astype(np.int64),
+            "data": csr.data.astype(np.float64)}
+
+
+def v2_arrays(problem: Any) -> dict[str, Any]:
+    """The v2 fields of a problem as NumPy arrays (flat keys, as stored in ``.npz``)."""
+    out: dict[str, Any] = {"format": np.asarray(FORMAT_V2)}
+    for name in ("A", "B"):
+        for part, value in _csr_parts(getattr(problem, name)).items():
+            out[f"{name}.{part}"] = value
+    for name in VECTORS:
+        out[name] = np.asarray(getattr(problem, name), dtype=np.float64)
+    for name in SCALARS:
+        out[name] = np.asarray(float(getattr(problem, name)))
+    if problem.delay is not None:
+        for part, value in _csr_parts(problem.delay.coef).items():
+            out[f"delay.coef.{part}"] = value
+        out["delay.T_th"] = np.asarray(problem.delay.T_th, dtype=np.float64)
+        out["delay.T_d"] = np.asarray(float(problem.delay.T_d))
+        out["delay.poi"] = np.asarray(problem.delay.poi, dtype=np.int64)
+    out["meta"] = np.asarray(json.dumps(problem.meta))
+    return out
+
+
+def to_dict_v2(problem: Any) -> dict[str, Any]:
+    """The ``wsancvx-pp-v2`` JSON representation (plain JSON types)."""
+    flat = v2_arrays(problem)
+    out: dict[str, Any] = {"format": FORMAT_V2}
+    for name in ("A", "B"):
+        out[name] = {part: flat[f"{name}.{part}"].tolist() for part in CSR_PARTS}
+    for name in (*VECTORS, *SCALARS):
+        out[name] = flat[name].tolist()
+    if problem.delay is not None:
+        out["delay"] = {
+            "coef": {part: flat[f"delay.coef.{part}"].tolist() for part in CSR_PARTS},
+            "T_th": flat["delay.T_th"].tolist(), "T_d": float(flat["delay.T_d"]),
+            "poi": flat["delay.poi"].tolist()}
+    if problem.meta:
+        out["meta"] = problem.meta
+    return out
+
+
+def write_npz(problem: Any) -> bytes:
+    """The ``.npz`` container of a problem (numpy's zip of ``.npy`` arrays, compressed)."""
+    import io
+
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, allow_pickle=False, **v2_arrays(problem))
+    return buffer.getvalue()
+
+
+def _integers(name: str, value: Any, length: int | None = None) -> NDArray[np.int64]:
+    """A 1-D integer array (JSON integers or an integer ``.npy``), or raise naming the field."""
+    if isinstance(value, list):
+        if any(isinstance(v, bool) or not isinstance(v, int) for v in value):
+            raise ProblemError(name, "expected a list of integers")
+        array = np.asarray(value, dtype=np.int64) if value else np.zeros(0, dtype=np.int64)
+    elif isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iu":
+            raise ProblemError(name, f"expected integers, got dtype {value.dtype}")
+        array = value.astype(np.int64)
+    else:
+        raise ProblemError(name, "expected a list of integers")
+    if array.ndim != 1:
+        raise ProblemError(name, f"expected a 1-D array, got {array.ndim} dimensions")
+    if length is not None and len(array) != length:
+        raise ProblemError(name, f"expected {length} integers, got {len(array)}")
+    return array
+
+
+def _floats(name: str, value: Any, length: int | None = None) -> NDArray[np.float64]:
+    """A 1-D float array (JSON numbers or a float/integer ``.npy``); finiteness is checked
+    by the problem's validation, or by :func:`_csr_matrix` for matrix entries."""
+    if isinstance(value, list):
+        _check_numbers(value, name, 1)
+        array = np.asarray(value, dtype=np.float64) if value else np.zeros(0)
+    elif isinstance(value, np.ndarray):
+        if value.dtype.kind not in "fiu":
+            raise ProblemError(name, f"expected numbers, got dtype {value.dtype}")
+        array = value.astype(np.float64)
+    else:
+        raise ProblemError(name, "expected a list of numbers")
+    if array.ndim != 1:
+        raise ProblemError(name, f"expected a 1-D array, got {array.ndim} dimensions")
+    if length is not None and len(array) != length:
+        raise ProblemError(name, f"expected {length} numbers, got {len(array)}")
+    return array
+
+
+def _scalar_field(name: str, value: Any) -> float:
+    if isinstance(value, np.ndarray):
+        if value.shape != () or value.dtype.kind not in "fiu":
+            raise ProblemError(name, "expected one number")
+        return float(value)
+    _check_numbers([value], name, 1)
+    return float(value)
+
+
+def _csr_matrix(name: str, parts: dict[str, Any], shape: tuple[int, int]) -> sparse.csr_array:
+    """Validate CSR arrays strictly and build the matrix, naming the field on any fault.
+
+    The declared shape must be ``shape``; ``indptr`` has rows + 1 entries, starts at 0, never
+    decreases and ends at the number of entries; column indices lie in 0..cols-1 and strictly
+    increase within each row (sorted, no duplicates); values are finite. Stored zeros are
+    allowed and dropped.
+    """
+    declared = _integers(f"{name}.shape", parts["shape"], 2)
+    if tuple(int(v) for v in declared) != shape:
+        raise ProblemError(f"{name}.shape", f"expected {list(shape)}, got {declared.tolist()}")
+    rows, cols = shape
+    indptr = _integers(f"{name}.indptr", parts["indptr"], rows + 1)
+    indices = _integers(f"{name}.indices", parts["indices"])
+    data = _floats(f"{name}.data", parts["data"], len(indices))
+    if len(indices) > MAX_ENTRIES_V2:
+        raise ProblemError(f"{name}.indices", f"more than {MAX_ENTRIES_V2} entries")
+    if indptr[0] != 0 or indptr[-1] != len(indices):
+        raise ProblemError(f"{name}.indptr", f"must start at 0 and end at {len(indices)} "
+                                             "(the number of entries)")
+    if np.any(np.diff(indptr) < 0):
+        raise ProblemError(f"{name}.indptr", "must not decrease")
+    if len(indices) and (indices.min() < 0 or indices.max() >= cols):
+        raise ProblemError(f"{name}.indices", f"column index outside 0..{cols - 1}")
+    step = np.diff(indices)
+    row_start = np.zeros(len(indices), dtype=bool)
+    row_start[indptr[:-1][indptr[:-1] < len(indices)]] = True
+    if np.any((step <= 0) & ~row_start[1:]):
+        raise ProblemError(f"{name}.indices", "must strictly increase within each row "
+                                              "(sorted, no duplicate entries)")
+    if not np.all(np.isfinite(data)):
+        raise ProblemError(f"{name}.data", "contains non-finite numbers (NaN or infinity)")
+    matrix = sparse.csr_array((data, indices, indptr), shape=shape)
+    matrix.eliminate_zeros()
+    return matrix
+
+
+def _matrix_parts(data: dict[str, Any], key: str, name: str) -> dict[str, Any]:
+    """The CSR parts of matrix ``key`` of v2 data (an object in JSON, flat ``key.part``
+    arrays in ``.npz``); ``name`` is the field errors name."""
+    if key in data:
+        nested = data[key]
+        if not isinstance(nested, dict):
+            raise ProblemError(name, "expected an object with shape, indptr, indices, data")
+        parts = nested
+    else:
+        parts = {part: data.get(f"{key}.{part}") for part in CSR_PARTS}
+    for part in CSR_PARTS:
+        if parts.get(part) is None:
+            raise ProblemError(f"{name}.{part}", "missing")
+    extra = set(parts) - set(CSR_PARTS)
+    if extra:
+        raise ProblemError(name, f"unknown key(s) {sorted(extra)}")
+    return parts
+
+
+def _dimension(name: str, value: Any) -> int:
+    length = len(value) if isinstance(value, list | np.ndarray) else -1
+    if not 1 <= length <= MAX_DIMENSION_V2:
+        raise ProblemError(name, f"expected a list of 1..{MAX_DIMENSION_V2} numbers")
+    return length
+
+
+def read_fields_v2(data: Any) -> dict[str, Any]:
+    """Check ``wsancvx-pp-v2`` data (a parsed JSON object, or the arrays of a ``.npz``)
+    and return the constructor's fields, A, B and the delay coefficients as CSR matrices."""
+    if not isinstance(data, dict):
+        raise ProblemError("(root)", "expected a JSON object")
+    fmt = data.get("format")
+    fmt = str(fmt) if isinstance(fmt, np.ndarray) and fmt.shape == () else fmt
+    if fmt != FORMAT_V2:
+        raise ProblemError("format", f"expected {FORMAT_V2!r}, got {fmt!r}")
+    for name in (*VECTORS, *SCALARS):
+        if name not in data:
+            raise ProblemError(name, "missing")
+    n_p = _dimension("x_hat", data["x_hat"])
+    n_a = _dimension("E_res", data["E_res"])
+    fields: dict[str, Any] = {
+        "A": _csr_matrix("A", _matrix_parts(data, "A", "A"), (n_p, n_p)),
+        "B": _csr_matrix("B", _matrix_parts(data, "B", "B"), (n_p, n_a)),
+    }
+    for name, length in (("x_hat", n_p), ("x_star", n_p), ("u_min", n_a), ("u_max", n_a),
+                         ("E_res", n_a)):
+        fields[name] = _floats(name, data[name], length)
+    for name in SCALARS:
+        fields[name] = _scalar_field(name, data[name])
+    fields["delay"] = _delay_fields_v2(data, n_p, n_a)
+    fields["meta"] = _meta(data.get("meta"))
+    return fields
+
+
+def _delay_fields_v2(data: dict[str, Any], n_p: int, n_a: int) -> dict[str, Any] | None:
+    nested = data.get("delay")
+    if nested is None and "delay.T_th" not in data:
+        return None
+    raw = nested if isinstance(nested, dict) else {
+        key[len("delay."):]: value for key, value in data.items() if key.startswith("delay.")}
+    if not isinstance(raw, dict):
+        raise ProblemError("delay", "expected an object with coef, T_th, T_d, poi")
+    for key in ("T_th", "T_d", "poi"):
+        if raw.get(key) is None:
+            raise ProblemError(f"delay.{key}", "missing")
+    T_th = _floats("delay.T_th", raw["T_th"])
+    m = len(T_th)
+    if m > MAX_DIMENSION_V2:
+        raise ProblemError("delay.T_th", f"more than {MAX_DIMENSION_V2} rows")
+    coef = _csr_matrix("delay.coef", _matrix_parts(raw, "coef", "delay.coef"), (m, n_a))
+    poi = _integers("delay.poi", raw["poi"], m)
+    if m and (poi.min() < 0 or poi.max() >= n_p):
+        raise ProblemError("delay.poi", f"POI index outside 0..{n_p - 1}")
+    return {"coef": coef, "T_th": T_th, "T_d": _scalar_field("delay.T_d", raw["T_d"]),
+            "poi": poi}
+
+
+def _meta(value: Any) -> dict[str, Any]:
+    if isinstance(value, np.ndarray):
+        if value.shape != () or value.dtype.kind != "U":
+            raise ProblemError("meta", "expected a JSON text")
+        parsed = parse_json(str(value))
+        return parsed if isinstance(parsed, dict) else {}
+    return value if isinstance(value, dict) else {}
+
+
+#: The keys a ``.npz`` container may hold.
+NPZ_KEYS = frozenset(
+    ["format", "meta", *VECTORS, *SCALARS, "delay.T_th", "delay.T_d", "delay.poi"]
+    + [f"{name}.{part}" for name in ("A", "B", "delay.coef") for part in CSR_PARTS])
+
+
+def read_npz(path: str | Path) -> dict[str, Any]:
+    """The arrays of a ``.npz`` container (no pickles; size-capped; unknown keys refused)."""
+    import zipfile
+
+    path = Path(path)
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise ProblemError("(file)", f"{size} bytes exceeds the {MAX_FILE_BYTES}-byte limit")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            expanded = sum(info.file_size for info in archive.infolist())
+        if expanded > 4 * MAX_FILE_BYTES:
+            raise ProblemError("(file)", f"expands to {expanded} bytes (limit "
+                                         f"{4 * MAX_FILE_BYTES})")
+        with np.load(path, allow_pickle=False) as archive:
+            keys = [key for key in archive.files]
+            unknown = sorted(set(keys) - NPZ_KEYS)
+            if unknown:
+                raise ProblemError(unknown[0], "unknown key in the .npz container")
+            return {key: archive[key] for key in keys}
+    except ProblemError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise ProblemError("(file)", f"not a readable .npz container ({exc})") from None
+    except ValueError as exc:  # a pickled (object) array, refused by allow_pickle=False
+        raise ProblemError("(file)", f"refused array ({exc})") from None

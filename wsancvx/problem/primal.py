@@ -56,36 +56,55 @@ def _scalar(name: str, value: Any, positive: bool = True) -> float:
     return number
 
 
-#: Up to this many coefficients the delay rows are multiplied densely: per-step evaluations
-#: (certificates, closed loops) are dominated by scipy.sparse's call overhead below it.
+#: Up to this many entries a matrix is multiplied densely: per-step evaluations
+#: (certificates, closed loops) are dominated by scipy.sparse's call overhead below it. The
+#: dense copy is bounded by this size, so no large instance ever forms one.
 DENSE_ENTRIES = 65_536
 
 
-def _product_operand(dense: FloatArray, to_sparse: Callable[[], sparse.csr_matrix]
-                     ) -> FloatArray | sparse.csr_matrix:
-    """The matrix to multiply with: ``dense`` when small, else ``to_sparse()``."""
-    return dense if dense.size <= DENSE_ENTRIES else to_sparse()
+def _product_operand(matrix: sparse.csr_array) -> FloatArray | sparse.csr_array:
+    """The matrix to multiply with: a dense copy when small, else the sparse matrix."""
+    rows, cols = matrix.shape
+    return matrix.toarray() if rows * cols <= DENSE_ENTRIES else matrix
 
 
-_SPARSE_MEMO: dict[tuple[int, bool], tuple[FloatArray, sparse.csr_matrix]] = {}
+def _sparse_matrix(name: str, value: Any, shape: tuple[int, int] | None
+                   ) -> sparse.csr_array:
+    """A finite float64 CSR matrix in canonical form (sorted indices, no duplicates, no
+    stored zeros) of the given shape, or raise naming the field.
 
-
-def _sparse_of(matrix: FloatArray, transpose: bool = False) -> sparse.csr_matrix:
-    """CSR form of a (large, shared) dense matrix, converted once per array object.
-
-    A closed loop builds a new instance every step around the same A and B arrays
-    (instances are immutable), so the conversion is memoised on the array's identity; the
-    memo keeps the array alive, so the identity cannot be reused while it is stored.
+    Dense input (arrays, nested lists) is converted; a sparse matrix already in that form
+    is kept as the same object, so a closed loop that passes one A and B every step
+    shares them between its instances.
     """
-    key = (id(matrix), transpose)
-    hit = _SPARSE_MEMO.get(key)
-    if hit is not None and hit[0] is matrix:
-        return hit[1]
-    if len(_SPARSE_MEMO) >= 4:
-        _SPARSE_MEMO.clear()
-    converted = sparse.csr_matrix(matrix.T if transpose else matrix)
-    _SPARSE_MEMO[key] = (matrix, converted)
-    return converted
+    if sparse.issparse(value):
+        matrix = value if isinstance(value, sparse.csr_array) else sparse.csr_array(value)
+        if matrix.dtype != np.float64:
+            try:
+                matrix = matrix.astype(np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ProblemError(name, f"not a matrix of numbers ({exc})") from None
+        if matrix.ndim != 2:
+            raise ProblemError(name, f"expected a 2-D matrix, got {matrix.ndim} dimensions")
+        if shape is not None and matrix.shape != shape:
+            raise ProblemError(name, f"expected shape {shape}, got {matrix.shape}")
+        if not np.all(np.isfinite(matrix.data)):
+            raise ProblemError(name, "contains non-finite numbers (NaN or infinity)")
+        if (not matrix.has_canonical_format or len(matrix.data) != matrix.indptr[-1]
+                or np.any(matrix.data == 0)):
+            matrix = matrix.copy()
+            matrix.sum_duplicates()
+            matrix.eliminate_zeros()
+            matrix.prune()
+        return matrix
+    try:
+        dense = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(name, f"not an array of numbers ({exc})") from None
+    if dense.ndim != 2:
+        raise ProblemError(name, f"expected a 2-D array, got {dense.ndim} dimensions")
+    dense = _array(name, dense, dense.shape if shape is None else shape)
+    return sparse.csr_array(dense)
 
 
 #: Largest magnitude any quantity PP evaluates may reach (see :func:`_check_magnitudes`):
@@ -93,26 +112,13 @@ def _sparse_of(matrix: FloatArray, transpose: bool = False) -> sparse.csr_matrix
 #: residual) stays far below the largest double, 1.8e308.
 MAX_MAGNITUDE = 1e150
 
-_NORM_MEMO: dict[int, tuple[FloatArray, tuple[float, float, float]]] = {}
-
-
-def _abs_norms(matrix: FloatArray) -> tuple[float, float, float]:
-    """(largest absolute row sum, largest absolute column sum, largest |entry|) of a matrix.
-
-    Memoised on the array's identity like :func:`_sparse_of`: a closed loop validates a new
-    instance every step around the same A and B.
-    """
-    hit = _NORM_MEMO.get(id(matrix))
-    if hit is not None and hit[0] is matrix:
-        return hit[1]
-    if len(_NORM_MEMO) >= 4:
-        _NORM_MEMO.clear()
-    absolute = np.abs(matrix)
+def _abs_norms(matrix: sparse.csr_array) -> tuple[float, float, float]:
+    """(largest absolute row sum, largest absolute column sum, largest |entry|) of a matrix."""
+    absolute = abs(matrix)
     with np.errstate(over="ignore"):
-        norms = (float(absolute.sum(axis=1).max(initial=0.0)),
-                 float(absolute.sum(axis=0).max(initial=0.0)), float(absolute.max(initial=0.0)))
-    _NORM_MEMO[id(matrix)] = (matrix, norms)
-    return norms
+        return (float(np.max(absolute.sum(axis=1), initial=0.0)),
+                float(np.max(absolute.sum(axis=0), initial=0.0)),
+                float(np.max(absolute.data, initial=0.0)))
 
 
 def _largest(magnitudes: dict[str, float]) -> str:
@@ -214,7 +220,8 @@ class DelayRows:
     Attributes
     ----------
     coef
-        m × n_a non-negative coefficients; coef_ij > 0 forces u_j > 0.
+        m × n_a non-negative coefficients, held as a CSR matrix of the positive ones (dense
+        input is converted); coef_ij > 0 forces u_j > 0.
     T_th
         m thresholds, each > T_d.
     T_d
@@ -223,7 +230,7 @@ class DelayRows:
         The POI index of each row (for reports); ``0..m-1`` when not given.
     """
 
-    coef: FloatArray
+    coef: sparse.csr_array
     T_th: FloatArray
     T_d: float
     poi: NDArray[np.int64]
@@ -244,13 +251,9 @@ class DelayRows:
 
         Columns ascend within a row, so ``columns[indptr[i]]`` is row i's first actuator.
         """
-        flat = self.coef.ravel()
-        # one scan of the dense rows; 1-D nonzero is ~3x faster than 2-D at 2449 x 3000
-        positions = np.flatnonzero(flat > 0)
-        rows, cols = np.divmod(positions, self.coef.shape[1])
-        indptr = np.zeros(self.m + 1, dtype=np.int64)
-        np.cumsum(np.bincount(rows, minlength=self.m), out=indptr[1:])
-        return indptr, cols.astype(np.int64), flat[positions]
+        coef = self.coef
+        return (coef.indptr.astype(np.int64, copy=False),
+                coef.indices.astype(np.int64, copy=False), coef.data)
 
     @cached_property
     def row_nnz(self) -> NDArray[np.int64]:
@@ -278,21 +281,20 @@ class DelayRows:
         index = np.repeat(start, lengths) + offset
         return position, cols[index], values[index]
 
-    @cached_property
-    def coef_csr(self) -> sparse.csr_matrix:
-        """The coefficients as a sparse matrix (their support is the rows' actuators)."""
-        indptr, cols, values = self.entries
-        return sparse.csr_matrix((values, cols, indptr), shape=self.coef.shape)
+    @property
+    def coef_csr(self) -> sparse.csr_array:
+        """The coefficients as a sparse matrix (the same object as :attr:`coef`)."""
+        return self.coef
 
     @cached_property
-    def coef_op(self) -> FloatArray | sparse.csr_matrix:
+    def coef_op(self) -> FloatArray | sparse.csr_array:
         """The coefficients for products: dense when small (sparse calls cost ~10 µs each)."""
-        return _product_operand(self.coef, lambda: self.coef_csr)
+        return _product_operand(self.coef)
 
     @cached_property
-    def coef_op_T(self) -> FloatArray | sparse.csr_matrix:
+    def coef_op_T(self) -> FloatArray | sparse.csr_array:
         """The transpose of :attr:`coef_op`, for products with multipliers."""
-        return _product_operand(self.coef.T, lambda: sparse.csr_matrix(self.coef_csr.T))
+        return _product_operand(sparse.csr_array(self.coef.T))
 
 
 @dataclass(frozen=True)
@@ -322,7 +324,8 @@ class PrimalProblem:
     Parameters
     ----------
     A, B
-        System and input matrices (n_p × n_p, n_p × n_a).
+        System and input matrices (n_p × n_p, n_p × n_a), held as CSR matrices in canonical
+        form (dense input is converted; see :func:`_sparse_matrix`).
     x_hat, x_star
         State estimate x(k|k) and requirement x* (n_p).
     alpha, dt, k_p
@@ -335,8 +338,8 @@ class PrimalProblem:
         Optional delay rows.
     """
 
-    A: FloatArray
-    B: FloatArray
+    A: sparse.csr_array
+    B: sparse.csr_array
     x_hat: FloatArray
     x_star: FloatArray
     alpha: float
@@ -349,13 +352,11 @@ class PrimalProblem:
     meta: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        B = np.asarray(self.B, dtype=np.float64)
-        if B.ndim != 2:
-            raise ProblemError("B", f"expected a 2-D array, got {B.ndim} dimensions")
+        B = _sparse_matrix("B", self.B, None)
         n_p, n_a = B.shape
         set_ = object.__setattr__
-        set_(self, "B", _array("B", B, (n_p, n_a)))
-        set_(self, "A", _array("A", self.A, (n_p, n_p)))
+        set_(self, "B", B)
+        set_(self, "A", _sparse_matrix("A", self.A, (n_p, n_p)))
         for name in ("x_hat", "x_star"):
             set_(self, name, _array(name, getattr(self, name), (n_p,)))
         for name in ("u_min", "u_max", "E_res"):
@@ -405,8 +406,7 @@ class PrimalProblem:
     @cached_property
     def offset(self) -> FloatArray:
         """c = A x̂ - x*, so that the control error is ||c + B u||²."""
-        A = _product_operand(self.A, lambda: _sparse_of(self.A))
-        return np.asarray(A @ self.x_hat).ravel() - self.x_star
+        return np.asarray(self.A @ self.x_hat).ravel() - self.x_star
 
     @cached_property
     def offset_gradient(self) -> FloatArray:
@@ -513,34 +513,32 @@ class PrimalProblem:
         return self._at_last_point("gradient", u, lambda v: 2.0 * (
             self.B_op_T @ self._residual(v)) + 2.0 * self.alpha * (self.energy_weight * v))
 
-    @cached_property
-    def B_csr(self) -> sparse.csr_matrix:
-        """B as a sparse matrix (each POI is reached by a few actuators)."""
-        return _sparse_of(self.B)
+    @property
+    def B_csr(self) -> sparse.csr_array:
+        """B as a sparse matrix (the same object as :attr:`B`)."""
+        return self.B
 
     @cached_property
-    def B_op(self) -> FloatArray | sparse.csr_matrix:
+    def B_op(self) -> FloatArray | sparse.csr_array:
         """B for products: dense when small, else sparse (a step is then linear in n_a)."""
-        return _product_operand(self.B, lambda: self.B_csr)
+        return _product_operand(self.B)
 
     @cached_property
-    def B_op_T(self) -> FloatArray | sparse.csr_matrix:
+    def B_op_T(self) -> FloatArray | sparse.csr_array:
         """The transpose of :attr:`B_op`."""
-        return _product_operand(self.B.T, lambda: _sparse_of(self.B, transpose=True))
+        return _product_operand(sparse.csr_array(self.B.T))
 
     @cached_property
-    def objective_hessian_sparse(self) -> sparse.csr_matrix:
+    def objective_hessian_sparse(self) -> sparse.csr_array:
         """∇²J as a sparse matrix (block diagonal over the subsystems)."""
-        B = self.B_csr
+        B = self.B
         weight = 2.0 * self.alpha * self.energy_weight
-        return sparse.csr_matrix(2.0 * (B.T @ B) + weight * sparse.identity(self.n_a))
+        return sparse.csr_array(2.0 * (B.T @ B) + weight * sparse.identity(self.n_a))
 
     @cached_property
     def objective_hessian(self) -> FloatArray:
-        """∇²J = 2 B'B + 2 α Δ k_p I (constant)."""
-        return 2.0 * (self.B.T @ self.B) + 2.0 * self.alpha * self.energy_weight * np.eye(
-            self.n_a
-        )
+        """∇²J = 2 B'B + 2 α Δ k_p I (constant), dense: for small instances only (n_a²)."""
+        return np.asarray(self.objective_hessian_sparse.toarray())
 
     def energy_values(self, u: ArrayLike) -> FloatArray:
         """g_E(u) = Δ k_p u² - E_res (feasible when <= 0)."""
@@ -576,7 +574,7 @@ class PrimalProblem:
         u = np.asarray(u, dtype=np.float64)
         with np.errstate(divide="ignore", over="ignore"):  # u_j -> 0: an infinite slope
             scale = -2.0 / u**3
-        return sparse.csr_matrix(self.delay.coef_csr.multiply(scale[None, :]))
+        return sparse.csr_array(self.delay.coef.multiply(scale[None, :]))
 
     @cached_property
     def _energy_empty(self) -> NDArray[np.bool_]:
@@ -681,48 +679,74 @@ class PrimalProblem:
         return PrimalProblem(**fields)
 
     # ------------------------------------------------------------------- I/O
-    def to_dict(self) -> dict[str, Any]:
-        """The ``wsancvx-pp-v1`` representation (plain JSON types)."""
+    def to_dict(self, format: str = "v1") -> dict[str, Any]:
+        """The ``wsancvx-pp-v1`` (dense) or ``wsancvx-pp-v2`` (CSR) representation, in
+        plain JSON types."""
+        if format == "v2":
+            return fileformat.to_dict_v2(self)
+        if format != "v1":
+            raise ProblemError("format", f"unknown format {format!r}; use v1 or v2")
         return fileformat.to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> PrimalProblem:
-        """Validate untrusted ``wsancvx-pp-v1`` data and build the problem.
+        """Validate untrusted ``wsancvx-pp-v1`` or ``wsancvx-pp-v2`` data and build the problem.
 
-        The format's structure (keys, list lengths, declared sizes) is checked by
-        :func:`wsancvx.problem.fileformat.read_fields` before any large array is built; the
-        values are validated once, on construction.
+        The format's structure (keys, list lengths, declared sizes, CSR arrays) is checked by
+        :func:`wsancvx.problem.fileformat.read_fields` (v1) or
+        :func:`~wsancvx.problem.fileformat.read_fields_v2` (v2) before the problem is built;
+        the values are validated once, on construction.
         """
-        fields = fileformat.read_fields(data)
+        v2 = isinstance(data, dict) and str(data.get("format")) == fileformat.FORMAT_V2
+        return cls._from_fields(fileformat.read_fields_v2(data) if v2
+                                else fileformat.read_fields(data))
+
+    @classmethod
+    def _from_fields(cls, fields: dict[str, Any]) -> PrimalProblem:
         delay = fields.pop("delay")
         return cls(**fields, delay=None if delay is None else DelayRows(**delay))
 
-    def save(self, path: str | Path) -> None:
-        """Write the instance as ``wsancvx-pp-v1`` JSON (atomically)."""
-        write_atomic(path, json.dumps(self.to_dict()))
+    def save(self, path: str | Path, format: str = "auto") -> str:
+        """Write the instance atomically; return the format written (``"v1"`` or ``"v2"``).
+
+        ``format``: ``auto`` (v2 for a ``.npz`` path or more than
+        :data:`~wsancvx.problem.fileformat.V1_LIMIT` POIs or actuators, else v1), ``v1`` or
+        ``v2``. A ``.npz`` path gets the binary container, any other path JSON.
+        """
+        chosen = fileformat.choose_format(path, self.n_p, self.n_a, format)
+        if Path(path).suffix.lower() == fileformat.NPZ_SUFFIX:
+            write_atomic(path, fileformat.write_npz(self))
+        else:
+            write_atomic(path, json.dumps(self.to_dict(chosen)))
+        return chosen
 
     @classmethod
     def load(cls, path: str | Path) -> PrimalProblem:
-        """Read and validate a ``wsancvx-pp-v1`` JSON file (JSON only: no pickle, no eval)."""
+        """Read and validate an instance file: a ``.npz`` container (v2, no pickles) or JSON
+        (v1 or v2, by its ``format`` key; no pickle, no eval)."""
+        if Path(path).suffix.lower() == fileformat.NPZ_SUFFIX:
+            return cls._from_fields(fileformat.read_fields_v2(fileformat.read_npz(path)))
         return cls.from_dict(fileformat.read_json(path))
 
 
 def _validate_delay(delay: DelayRows, n_p: int, n_a: int) -> DelayRows:
-    try:
-        coef = np.asarray(delay.coef, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ProblemError("delay.coef", f"not an array of numbers ({exc})") from None
-    if coef.size == 0:
-        coef = coef.reshape(0, n_a)  # no rows: [] or an empty (0, n_a) block
+    coef: Any = delay.coef
+    if not sparse.issparse(coef):
+        try:
+            coef = np.asarray(coef, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ProblemError("delay.coef", f"not an array of numbers ({exc})") from None
+        if coef.size == 0:
+            coef = coef.reshape(0, n_a)  # no rows: [] or an empty (0, n_a) block
     if coef.ndim != 2:
         raise ProblemError("delay.coef", "expected a 2-D array")
     m = coef.shape[0]
-    coef = _array("delay.coef", coef, (m, n_a))
+    coef = _sparse_matrix("delay.coef", coef, (m, n_a))
     T_th = _array("delay.T_th", delay.T_th, (m,))
     T_d = _scalar("delay.T_d", delay.T_d, positive=False)
     if T_d < 0:
         raise ProblemError("delay.T_d", "must be >= 0")
-    if np.any(coef < 0):
+    if np.any(coef.data < 0):
         raise ProblemError("delay.coef", "delay coefficients must be >= 0")
     bad = np.flatnonzero(~(T_th > T_d))
     if len(bad):

@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import connected_components
 from wsancvx.typing import FloatArray, IntArray
 
 
-def coupling_components(A: FloatArray, B: FloatArray,
+def coupling_components(A: FloatArray | sparse.sparray, B: FloatArray | sparse.sparray,
                         extra: tuple[IntArray, IntArray] | None = None
                         ) -> tuple[IntArray, IntArray]:
     """Component labels of the POIs and of the actuators in the coupling graph.
@@ -23,7 +23,7 @@ def coupling_components(A: FloatArray, B: FloatArray,
     Parameters
     ----------
     A, B
-        System and input matrices (n_p × n_p, n_p × n_a).
+        System and input matrices (n_p × n_p, n_p × n_a), dense or sparse.
     extra
         Further links as (POI indices, actuator indices).
 
@@ -35,9 +35,9 @@ def coupling_components(A: FloatArray, B: FloatArray,
         nothing) of their actuator.
     """
     n_p, n_a = B.shape
-    a = sparse.coo_matrix(np.asarray(A) != 0)
+    a = _support(A)
     off = a.row != a.col
-    b = sparse.coo_matrix(np.asarray(B) != 0)
+    b = _support(B)
     heads = [a.row[off], b.row]
     tails = [a.col[off], n_p + b.col]
     if extra is not None:
@@ -49,3 +49,13 @@ def coupling_components(A: FloatArray, B: FloatArray,
     _, labels = connected_components(graph, directed=False)
     labels = labels.astype(np.int64)
     return labels[:n_p], labels[n_p:]
+
+
+def _support(matrix: FloatArray | sparse.sparray) -> sparse.coo_array:
+    """The non-zero pattern of a dense or sparse matrix, as COO (explicit zeros dropped)."""
+    if sparse.issparse(matrix):
+        coo = sparse.coo_array(matrix)
+        keep = coo.data != 0
+        return sparse.coo_array((np.ones(int(keep.sum())), (coo.row[keep], coo.col[keep])),
+                                shape=coo.shape)
+    return sparse.coo_array(np.asarray(matrix) != 0)

@@ -22,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from wsancvx.errors import ConfigError
@@ -98,7 +100,8 @@ class Scenario:
     """A seeded deployment with its system matrices.
 
     Build one with :func:`build_scenario`. Positions are in metres; ``C`` has one row per
-    sensor (sensor i measures every POI j with ``C[i, j] != 0``).
+    sensor (sensor i measures every POI j with ``C[i, j] != 0``). A, B and C are CSR
+    matrices (scipy.sparse, canonical form: only the couplings within the radii are stored).
     """
 
     config: ScenarioConfig
@@ -107,9 +110,9 @@ class Scenario:
     sensor_xy: FloatArray
     actuator_xy: FloatArray
     eta: FloatArray
-    A: FloatArray
-    B: FloatArray
-    C: FloatArray
+    A: sparse.csr_array
+    B: sparse.csr_array
+    C: sparse.csr_array
     subsystems: tuple[Subsystem, ...] = field(repr=False)
 
     @property
@@ -129,8 +132,30 @@ class Scenario:
 
     @property
     def poi_actuator_distance(self) -> FloatArray:
-        """d_ij between POI i and actuator j (n_p × n_a)."""
+        """d_ij between POI i and actuator j (n_p × n_a, dense: small networks only; the
+        problem construction uses :meth:`responsible_distances`)."""
         return cdist(self.poi_xy, self.actuator_xy)
+
+    def responsible_distances(self) -> tuple[IntArray, IntArray, FloatArray]:
+        """(POI, actuator, d_ij) on the support of B, in B's CSR order."""
+        B = self.B
+        pois = np.repeat(np.arange(self.n_p, dtype=np.int64), np.diff(B.indptr))
+        actuators = B.indices.astype(np.int64)
+        return pois, actuators, _distances(self.poi_xy[pois], self.actuator_xy[actuators])
+
+    def farthest_actuator_distance(self) -> FloatArray:
+        """max_j d_ij for each POI i over all actuators.
+
+        The farthest point of a finite set from any point is a vertex of the set's convex
+        hull, so only the hull's vertices are measured (the same distances as a full
+        :meth:`poi_actuator_distance`, hence the same maxima).
+        """
+        candidates = _hull_vertices(self.actuator_xy)
+        far = np.zeros(self.n_p)
+        for start in range(0, self.n_p, 4096):  # chunks keep the block small
+            block = cdist(self.poi_xy[start:start + 4096], self.actuator_xy[candidates])
+            far[start:start + 4096] = block.max(axis=1, initial=0.0)
+        return far
 
     @property
     def x_star(self) -> FloatArray:
@@ -144,18 +169,22 @@ class Scenario:
 
     def coverage(self) -> CoverageReport:
         """Coverage of POIs by sensors and actuators, and PBH rank tests."""
+        A = self.A.toarray()
         return CoverageReport(
-            pois_without_sensor=np.flatnonzero(~np.any(self.C != 0, axis=0)),
-            pois_without_actuator=np.flatnonzero(~np.any(self.B != 0, axis=1)),
-            controllability_rank_deficiency=_pbh_deficiency(self.A, self.B),
-            observability_rank_deficiency=_pbh_deficiency(self.A.T, self.measurement_matrix().T),
-            spectral_radius=float(np.max(np.abs(np.linalg.eigvals(self.A)))),
+            pois_without_sensor=np.flatnonzero(np.bincount(self.C.indices,
+                                                           minlength=self.n_p) == 0),
+            pois_without_actuator=np.flatnonzero(np.diff(self.B.indptr) == 0),
+            # the PBH tests and the spectrum are dense (O(n_p³)): small networks only
+            controllability_rank_deficiency=_pbh_deficiency(A, self.B.toarray()),
+            observability_rank_deficiency=_pbh_deficiency(A.T, self.measurement_matrix().T),
+            spectral_radius=float(np.max(np.abs(np.linalg.eigvals(A)))),
         )
 
     def measurement_pairs(self) -> tuple[IntArray, IntArray]:
         """(sensor, POI) index pairs of the scalar measurements z_p^j of equation (2)."""
-        sensors, pois = np.nonzero(self.C)
-        return sensors.astype(np.int64), pois.astype(np.int64)
+        C = self.C  # canonical CSR: row-major order, as np.nonzero of the dense C
+        sensors = np.repeat(np.arange(C.shape[0], dtype=np.int64), np.diff(C.indptr))
+        return sensors, C.indices.astype(np.int64)
 
     def measurement_matrix(self) -> FloatArray:
         """One row per scalar measurement: row r measures POI p_r with coefficient c_p^j.
@@ -163,9 +192,9 @@ class Scenario:
         Equation (2) gives each sensor one noisy reading per POI in range, so the
         observation model stacks these scalars rather than the rows of C.
         """
-        sensors, pois = self.measurement_pairs()
+        _, pois = self.measurement_pairs()
         H = np.zeros((len(pois), self.n_p))
-        H[np.arange(len(pois)), pois] = self.C[sensors, pois]
+        H[np.arange(len(pois)), pois] = self.C.data
         return H
 
     def subsystem_of_state(self) -> IntArray:
@@ -191,70 +220,185 @@ def _pbh_deficiency(A: FloatArray, B: FloatArray) -> int:
     return worst
 
 
-def _linear_decay(distance: FloatArray, radius: float) -> FloatArray:
-    """Table I's coupling law 1 - d / r inside the radius, 0 outside."""
-    return np.where(distance < radius, 1.0 - distance / radius, 0.0)
+def _distances(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Euclidean distances of paired rows, computed as :func:`cdist` does (same floats)."""
+    dx = a[:, 0] - b[:, 0]
+    dy = a[:, 1] - b[:, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _hull_vertices(points: FloatArray) -> IntArray:
+    """Indices of the convex hull's vertices (all points when the hull is degenerate)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points) < 4:
+        return np.arange(len(points), dtype=np.int64)
+    try:
+        return np.asarray(ConvexHull(points).vertices, dtype=np.int64)
+    except QhullError:  # collinear or coincident points
+        return np.arange(len(points), dtype=np.int64)
+
+
+#: Pairs are collected within the radius times this, then filtered exactly (d < r), so a
+#: k-d tree's own rounding of the distance never drops a pair.
+_QUERY_SLACK = 1.0 + 1e-9
+
+
+def _pairs_within(tree_a: cKDTree, tree_b: cKDTree, radius: float
+                  ) -> tuple[IntArray, IntArray, FloatArray]:
+    """(i, j, d_ij) for every point i of ``tree_a`` and j of ``tree_b`` with d_ij < radius,
+    sorted by (i, j)."""
+    pairs = tree_a.sparse_distance_matrix(tree_b, radius * _QUERY_SLACK, output_type="ndarray")
+    i = pairs["i"].astype(np.int64)
+    j = pairs["j"].astype(np.int64)
+    d = _distances(tree_a.data[i], tree_b.data[j])
+    keep = d < radius
+    i, j, d = i[keep], j[keep], d[keep]
+    order = np.lexsort((j, i))
+    return i[order], j[order], d[order]
+
+
+def _decay_matrix(rows: IntArray, cols: IntArray, distance: FloatArray, radius: float,
+                  shape: tuple[int, int]) -> sparse.csr_array:
+    """Table I's coupling law 1 - d / r on the pairs within the radius, as a CSR matrix."""
+    values = 1.0 - distance / radius
+    matrix = sparse.csr_array((values, (rows, cols)), shape=shape)
+    matrix.sum_duplicates()
+    matrix.eliminate_zeros()
+    return matrix
 
 
 def system_matrices(
     config: ScenarioConfig, poi_xy: FloatArray, sensor_xy: FloatArray, actuator_xy: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Build A, B, C from node positions exactly as Table I writes them."""
-    A = _linear_decay(cdist(poi_xy, poi_xy), config.r_x)
-    np.fill_diagonal(A, 0.9)
-    B = _linear_decay(cdist(poi_xy, actuator_xy), config.r_a)
-    C = _linear_decay(cdist(sensor_xy, poi_xy), config.r_s)
+) -> tuple[sparse.csr_array, sparse.csr_array, sparse.csr_array]:
+    """Build A, B, C from node positions exactly as Table I writes them.
+
+    Neighbour queries on k-d trees (:mod:`scipy.spatial`) find the pairs within each
+    radius, so the work grows with the number of couplings, not with the number of pairs.
+    """
+    n_p = len(poi_xy)
+    pois, sensors, actuators = cKDTree(poi_xy), cKDTree(sensor_xy), cKDTree(actuator_xy)
+    i, j, d = _pairs_within(pois, pois, config.r_x)
+    off = i != j
+    diagonal = np.arange(n_p, dtype=np.int64)
+    A = _decay_matrix(np.concatenate([i[off], diagonal]), np.concatenate([j[off], diagonal]),
+                      np.concatenate([d[off], np.full(n_p, 0.1 * config.r_x)]), config.r_x,
+                      (n_p, n_p))
+    A.data[A.indices == np.repeat(diagonal, np.diff(A.indptr))] = 0.9  # a_ii = 0.9 exactly
+    B = _decay_matrix(*_pairs_within(pois, actuators, config.r_a), config.r_a,
+                      (n_p, len(actuator_xy)))
+    C = _decay_matrix(*_pairs_within(sensors, pois, config.r_s), config.r_s,
+                      (len(sensor_xy), n_p))
     return A, B, C
+
+
+class _Coverage:
+    """Which targets each node covers (d < radius), kept up to date as nodes move.
+
+    Per target: the number of nodes covering it and the sum of their indices (so the one
+    cover of a singly covered target is known); per node: the number of targets it covers
+    and of targets it alone covers. Moving a node touches only the targets near its old and
+    new positions (k-d tree queries), never all pairs.
+    """
+
+    def __init__(self, targets: FloatArray, nodes: FloatArray, radius: float) -> None:
+        self.targets, self.nodes, self.radius = targets, nodes, radius
+        self.tree = cKDTree(targets)
+        self.count = np.zeros(len(targets), dtype=np.int64)
+        self.index_sum = np.zeros(len(targets), dtype=np.int64)
+        self.covers = np.zeros(len(nodes), dtype=np.int64)
+        self.sole = np.zeros(len(nodes), dtype=np.int64)
+        node_tree = cKDTree(nodes)
+        t, n, _ = _pairs_within(self.tree, node_tree, radius)
+        np.add.at(self.count, t, 1)
+        np.add.at(self.index_sum, t, n)
+        self.covers[:] = np.bincount(n, minlength=len(nodes))
+        single = self.count == 1
+        np.add.at(self.sole, self.index_sum[single], 1)
+
+    def _near(self, node: int) -> IntArray:
+        """Targets within the radius of a node's current position."""
+        point = self.nodes[node]
+        found = np.asarray(self.tree.query_ball_point(point, self.radius * _QUERY_SLACK),
+                           dtype=np.int64)
+        inside = _distances(self.targets[found], np.broadcast_to(point, (len(found), 2)))
+        return found[inside < self.radius]
+
+    def _update(self, node: int, targets: IntArray, sign: int) -> None:
+        for t in targets.tolist():  # the few targets around one node
+            before = int(self.count[t])
+            if before == 1:
+                self.sole[self.index_sum[t]] -= 1
+            self.count[t] += sign
+            self.index_sum[t] += sign * node
+            if self.count[t] == 1:
+                self.sole[self.index_sum[t]] += 1
+        self.covers[node] += sign * len(targets)
+
+    def move(self, node: int, point: FloatArray) -> None:
+        """Move a node and update the counts around its old and new positions."""
+        self._update(node, self._near(node), -1)
+        self.nodes[node] = point
+        self._update(node, self._near(node), +1)
 
 
 def _cover(
     rng: np.random.Generator, targets: FloatArray, nodes: FloatArray, radius: float, side: float
 ) -> FloatArray:
-    """Move nodes so that every target has one within ``radius`` (the ``covered`` mode)."""
+    """Move nodes so that every target has one within ``radius`` (the ``covered`` mode).
+
+    Targets are visited in order; for one without a node within the radius, a node that
+    is not the only cover of another target (preferably one that covers nothing) is moved
+    to a uniformly random point of the disc around it. The counts are kept by
+    :class:`_Coverage`, so the draws are those of a full recount at every target.
+    """
     nodes = nodes.copy()
+    coverage = _Coverage(targets, nodes, radius)
     for target in range(len(targets)):
-        distance = cdist(targets, nodes)
-        if np.any(distance[target] < radius):
+        if coverage.count[target] > 0:
             continue
-        covers = (distance < radius).sum(axis=0)  # targets each node covers
-        sole = np.zeros(len(nodes), dtype=bool)
-        for t in range(len(targets)):
-            inside = np.flatnonzero(distance[t] < radius)
-            if len(inside) == 1:
-                sole[inside[0]] = True
-        free = np.flatnonzero(~sole)
+        free = np.flatnonzero(coverage.sole == 0)
         if len(free) == 0:
             raise ConfigError("deployment", "too few nodes to cover every POI")
         # Prefer nodes that cover nothing, so coverage elsewhere is kept.
-        idle = free[covers[free] == 0]
-        chosen = rng.choice(idle if len(idle) else free)
+        idle = free[coverage.covers[free] == 0]
+        chosen = int(rng.choice(idle if len(idle) else free))
         angle = rng.uniform(0.0, 2.0 * np.pi)
         rho = 0.999 * radius * np.sqrt(rng.uniform())
         point = targets[target] + rho * np.array([np.cos(angle), np.sin(angle)])
-        nodes[chosen] = np.clip(point, 0.0, side)
+        coverage.move(chosen, np.clip(point, 0.0, side))
     return nodes
 
 
-def decompose(A: FloatArray, B: FloatArray) -> tuple[Subsystem, ...]:
+def decompose(A: sparse.csr_array, B: sparse.csr_array) -> tuple[Subsystem, ...]:
     """Split the states into independent subsystems (coupled through A or shared actuators).
 
     Two states belong to one subsystem when they are linked by a chain of non-zero
-    off-diagonal entries of A or of actuators that act on both.
+    off-diagonal entries of A or of actuators that act on both. The blocks A_i and B_i are
+    small dense arrays.
     """
     n_p = A.shape[0]
-    labels, _ = coupling_components(A, B)
+    labels, actuator_labels = coupling_components(A, B)
     count = int(labels.max(initial=-1)) + 1
+    states_of = np.split(np.argsort(labels, kind="stable"),
+                         np.cumsum(np.bincount(labels, minlength=count))[:-1])
+    reaching = np.diff(B.tocsc().indptr) > 0  # actuators that act on some POI
+    acting = np.flatnonzero(reaching)
+    acting = acting[np.argsort(actuator_labels[acting], kind="stable")]
+    actuators_of = np.split(acting, np.cumsum(np.bincount(actuator_labels[acting],
+                                                          minlength=count))[:count - 1])
     subsystems = []
     for index in range(count):
-        states = np.flatnonzero(labels == index)
-        actuators = np.flatnonzero(np.any(B[states] != 0, axis=0))
+        states = states_of[index].astype(np.int64)
+        actuators = actuators_of[index].astype(np.int64)
+        rows_A, rows_B = A[states], B[states]
         subsystems.append(
             Subsystem(
                 index=index,
-                states=states.astype(np.int64),
-                actuators=actuators.astype(np.int64),
-                A=A[np.ix_(states, states)],
-                B=B[np.ix_(states, actuators)],
+                states=states,
+                actuators=actuators,
+                A=rows_A[:, states].toarray(),
+                B=rows_B[:, actuators].toarray(),
             )
         )
     assert sum(len(s.states) for s in subsystems) == n_p

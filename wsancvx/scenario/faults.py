@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 
 from wsancvx.errors import ConfigError
 from wsancvx.scenario.deployment import Scenario
@@ -119,7 +120,7 @@ class ActuatorFaults:
             if chosen.size and (chosen.min() < 0 or chosen.max() >= scenario.n_a):
                 raise ConfigError("actuators", f"indices must lie in [0, {scenario.n_a})")
             return chosen
-        pool = np.flatnonzero(np.any(scenario.B != 0, axis=0))
+        pool = np.flatnonzero(np.diff(scenario.B.tocsc().indptr) > 0)
         if self.n_failed > len(pool):
             raise ConfigError("n_failed", f"only {len(pool)} actuators act on a POI")
         rng = np.random.default_rng(self.seed)
@@ -157,17 +158,31 @@ class ModelMismatch:
         if not np.isfinite(self.g_d) or self.g_d < 0:
             raise ConfigError("g_d", "must be a finite non-negative number")
 
-    def perturb(self, scenario: Scenario) -> tuple[FloatArray, FloatArray]:
-        """Return (Ã, B̃)."""
+    def perturb(self, scenario: Scenario) -> tuple[sparse.csr_array, sparse.csr_array]:
+        """Return (Ã, B̃) as CSR matrices with the support of A and B.
+
+        The signs are drawn for every entry of A and then of B (row-major, as always), so
+        a seed gives the same Ã, B̃ as before the matrices were sparse; the draw costs
+        O(n_p² + n_p n_a) time: model mismatch is a study of small networks.
+        """
         A, B = scenario.A, scenario.B
-        total = float(np.abs(A).sum() + np.abs(B).sum())
+        total = float(abs(A).sum() + abs(B).sum())
         scale = self.g_d / total if total > 0 else 0.0
         rng = np.random.default_rng(self.seed)
         signs_A = rng.choice([-1.0, 1.0], size=A.shape)
         signs_B = rng.choice([-1.0, 1.0], size=B.shape)
-        return A * (1.0 + scale * signs_A), B * (1.0 + scale * signs_B)
+        return _scaled_entries(A, scale, signs_A), _scaled_entries(B, scale, signs_B)
 
     def index(self, scenario: Scenario) -> float:
         """The realised g_d (equals ``g_d`` up to rounding)."""
         A_t, B_t = self.perturb(scenario)
-        return float(np.abs(scenario.A - A_t).sum() + np.abs(scenario.B - B_t).sum())
+        return float(abs(scenario.A - A_t).sum() + abs(scenario.B - B_t).sum())
+
+
+def _scaled_entries(matrix: sparse.csr_array, scale: float, signs: FloatArray
+                    ) -> sparse.csr_array:
+    """m_ij (1 + scale ξ_ij) on the stored entries of a CSR matrix (zeros stay zero)."""
+    rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+    out = matrix.copy()
+    out.data = matrix.data * (1.0 + scale * signs[rows, matrix.indices])
+    return out

@@ -46,9 +46,10 @@ def hold_input(scenario: Scenario, target: FloatArray | None = None) -> FloatArr
     """A constant input whose noise-free steady state is as close to ``target`` as B allows.
 
     Least-squares solution of (I - A) x* = B u; used to keep the states away from 0 so that
-    the z = 0 faults of Section VI-B are visible. It is not a controller.
+    the z = 0 faults of Section VI-B are visible. It is not a controller. The minimum-norm
+    solution is dense (n_p × n_a): a tool for networks small enough to simulate.
     """
     x_target = scenario.x_star if target is None else np.asarray(target, dtype=float)
-    rhs = (np.eye(scenario.n_p) - scenario.A) @ x_target
-    u, *_ = np.linalg.lstsq(scenario.B, rhs, rcond=None)
+    rhs = x_target - scenario.A @ x_target
+    u, *_ = np.linalg.lstsq(scenario.B.toarray(), rhs, rcond=None)
     return np.asarray(u, dtype=float)

@@ -321,7 +321,7 @@ def simulate(
     energy = np.full(scenario.n_a, cfg.E0)
     u_prev = np.zeros(scenario.n_a)
     q_std = np.sqrt(cfg.q_var) if config.process_noise else 0.0
-    controllable = np.any(scenario.B != 0, axis=1)
+    controllable = np.diff(scenario.B.indptr) > 0  # POIs some actuator reaches
     records: list[dict[str, Any]] = []
     timer = None if config.network is None else NetworkTimer(
         scenario, build_network(scenario, config.network), config.network_mode,

@@ -239,8 +239,9 @@ class NetworkTimer:
         rows = np.zeros(problem.n_a, dtype=np.int64)
         if problem.delay is not None and problem.delay.m:
             chosen = np.arange(problem.delay.m) if rows_all else groups.rows
-            rows = np.count_nonzero(problem.delay.coef[chosen] > 0, axis=0).astype(np.int64)
-        column_nnz = np.count_nonzero(problem.B, axis=0).astype(np.int64)
+            rows = np.bincount(problem.delay.coef[chosen].indices,
+                               minlength=problem.n_a).astype(np.int64)
+        column_nnz = np.bincount(problem.B.indices, minlength=problem.n_a).astype(np.int64)
         return subsystems, rows, column_nnz
 
     def distributed(self, problem: PrimalProblem, ledger: dict[str, Any], fresh: bool,

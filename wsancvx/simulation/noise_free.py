@@ -32,10 +32,12 @@ def problem_sequence(
     energy = np.full(scenario.n_a, cfg.E0)
     tracker = EventTracker(scenario.x_star, cfg.band)
     previous = None
-    for _ in range(steps):
+    for k in range(1, steps + 1):
         onset, active = tracker.update(x)
         problem = build_problem(scenario, x, energy, onset, active)
         yield problem
+        if k == steps:  # nothing follows the last instance: do not solve it
+            return
         solvable, _ = relax_infeasible_rows(problem, policy)
         result = solver.solve(solvable, warm_start=previous)
         u = result.u if result.u is not None else np.zeros(scenario.n_a)

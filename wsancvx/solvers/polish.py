@@ -265,7 +265,8 @@ def _kkt(
     residual_rows = [problem.energy_values(u)[act_e]]
     if len(act_t):
         assert problem.delay is not None
-        coef: Any = problem.delay.coef[act_t] if dense else problem.delay.coef_csr[act_t]
+        coef: Any = (problem.delay.coef[act_t].toarray() if dense
+                     else problem.delay.coef_csr[act_t])
         delay_jac = coef * (-2.0 / safe_u**3) if dense else coef.multiply(-2.0 / safe_u**3)
         hess_diag += np.asarray((coef * (6.0 / safe_u**4) if dense
                                  else coef.multiply(6.0 / safe_u**4)).T @ lam_t).ravel()

@@ -91,19 +91,25 @@ class QPMethod(Method):
 
     def _gram_of(self, problem: PrimalProblem) -> FloatArray:
         """B'B, cached per B (it is fixed on a topology)."""
-        key = hashlib.sha1(problem.B.tobytes() + str(problem.B.shape).encode()).hexdigest()
+        B = problem.B
+        digest = hashlib.sha1(str(B.shape).encode())
+        for part in (B.indptr, B.indices):
+            digest.update(np.asarray(part, dtype=np.int64).tobytes())
+        digest.update(B.data.tobytes())
+        key = digest.hexdigest()
         if key not in self._gram:
-            self._gram[key] = problem.B.T @ problem.B
+            self._gram[key] = sparse.csr_array(B.T @ B)
         return self._gram[key]
 
     def _hessian(self, problem: PrimalProblem, scale: Scaling
                  ) -> FloatArray | sparse.csc_matrix:
         """P̃ = 2 s D (B'B + w I) D with D = diag(d)."""
         weight = problem.alpha * problem.energy_weight
-        d = scale.d
-        P = 2.0 * scale.objective * (d[:, None] * (self._gram_of(problem)
-                                                   + weight * np.eye(problem.n_a)) * d[None, :])
-        return P if self.solver in DENSE_SOLVERS else sparse.csc_matrix(P)
+        D = sparse.diags_array(scale.d)
+        P = 2.0 * scale.objective * (D @ (self._gram_of(problem)
+                                          + weight * sparse.identity(problem.n_a)) @ D)
+        # dense back-ends take an n_a × n_a array: they are for small instances
+        return P.toarray() if self.solver in DENSE_SOLVERS else sparse.csc_matrix(P)
 
     def _run(self, problem: PrimalProblem, scale: Scaling, initvals: FloatArray | None,
              settings: dict[str, Any] | None = None) -> tuple[Any, float]:

@@ -71,34 +71,46 @@ class DelaySlots:
         budget = np.ones(self.n_rows)
         used = np.zeros(self.n_rows, dtype=bool)
         if problem.delay is not None and problem.delay.m:
+            delay = problem.delay
             row_of = self.row_of(problem)
-            per_row = np.zeros((self.n_rows, problem.n_a))
-            per_row[row_of] = problem.delay.coef / problem.delay.budget[:, None]
-            q = per_row[self.rows, self.cols]
-            budget[row_of] = problem.delay.budget
+            _, cols, values = delay.entries
+            # slots and entries are both in row-major order: match them by linear key
+            slot_keys = self.rows * problem.n_a + self.cols
+            keys = row_of[delay.entry_rows] * problem.n_a + cols
+            where = np.searchsorted(slot_keys, keys)
+            assert np.array_equal(slot_keys[np.minimum(where, self.nnz - 1)], keys), \
+                "every delay entry has a slot"
+            q[where] = values / delay.budget[delay.entry_rows]
+            budget[row_of] = delay.budget
             used[row_of] = True
         return q, budget, used
 
 
 def delay_slots(problem: PrimalProblem) -> DelaySlots:
     """Slots on the support of B (rows = POIs) when the delay rows fit it, else the rows' own."""
-    support = problem.B != 0
+    B = problem.B
+    rows = np.repeat(np.arange(problem.n_p, dtype=np.int64), np.diff(B.indptr))
+    cols = B.indices.astype(np.int64)
     delay = problem.delay
     if delay is not None:
         pois = delay.poi
-        fits = len(np.unique(pois)) == len(pois) and not np.any((delay.coef > 0) & ~support[pois])
+        _, entry_cols, _ = delay.entries
+        support_keys = rows * problem.n_a + cols  # sorted: B is canonical CSR
+        keys = pois[delay.entry_rows] * problem.n_a + entry_cols
+        fits = len(np.unique(pois)) == len(pois) and bool(
+            np.all(np.isin(keys, support_keys, assume_unique=False)))
         if not fits:
-            rows, cols = np.nonzero(delay.coef > 0)
-            return DelaySlots(rows.astype(np.int64), cols.astype(np.int64), delay.m, False)
-    rows, cols = np.nonzero(support)
-    return DelaySlots(rows.astype(np.int64), cols.astype(np.int64), problem.n_p, True)
+            return DelaySlots(delay.entry_rows.copy(), entry_cols.copy(), delay.m, False)
+    return DelaySlots(rows, cols, problem.n_p, True)
 
 
 def structure_key(problem: PrimalProblem, slots: DelaySlots) -> str:
     """A digest of everything a built model depends on (sizes, B, slots)."""
     digest = hashlib.sha1()
     digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
-    digest.update(problem.B.tobytes())
+    for part in (problem.B.indptr, problem.B.indices):
+        digest.update(np.asarray(part, dtype=np.int64).tobytes())
+    digest.update(problem.B.data.tobytes())
     digest.update(slots.rows.tobytes())
     digest.update(slots.cols.tobytes())
     digest.update(bytes([slots.by_poi]))
@@ -146,13 +158,13 @@ def _unconstrained_point(problem: PrimalProblem) -> FloatArray | None:
     rhs = -(problem.B_op_T @ problem.offset)
     with np.errstate(all="ignore"):
         if problem.n_a <= 300:
-            H = problem.B.T @ problem.B + weight * np.eye(problem.n_a)
+            H = (problem.B.T @ problem.B).toarray() + weight * np.eye(problem.n_a)
             try:
                 u = np.linalg.solve(H, rhs)
             except np.linalg.LinAlgError:
                 return None
         else:
-            H = sparse.csc_matrix(problem.B_csr.T @ problem.B_csr
+            H = sparse.csc_matrix(problem.B.T @ problem.B
                                   + weight * sparse.identity(problem.n_a))
             u = np.asarray(spsolve(H, rhs)).ravel()
     if not np.all(np.isfinite(u)):

@@ -184,12 +184,16 @@ def structure_key(problem: PrimalProblem, rows: IntArray | None = None) -> str:
     """Hash of the topology (and, when given, of the supports of some delay rows)."""
     digest = hashlib.sha1()
     digest.update(np.asarray(problem.B.shape, dtype=np.int64).tobytes())
-    digest.update(np.packbits(problem.A != 0).tobytes())
-    digest.update(problem.B.tobytes())
+    for part in (problem.A.indptr, problem.A.indices, problem.B.indptr, problem.B.indices):
+        digest.update(np.asarray(part, dtype=np.int64).tobytes())  # A's support, B's support
+    digest.update(problem.B.data.tobytes())
     digest.update(np.float64(problem.alpha * problem.energy_weight).tobytes())
     if rows is not None and len(rows):
         assert problem.delay is not None
-        digest.update(np.packbits(problem.delay.coef[rows] > 0).tobytes())
+        position, cols, _ = problem.delay.entries_of(np.asarray(rows, dtype=np.int64))
+        digest.update(np.int64(len(rows)).tobytes())
+        digest.update(position.tobytes())
+        digest.update(cols.tobytes())
     return digest.hexdigest()
 
 
@@ -198,7 +202,7 @@ def _labels(problem: PrimalProblem, rows: IntArray) -> tuple[IntArray, IntArray,
     extra = None
     if len(rows):
         assert problem.delay is not None
-        r, j = np.nonzero(problem.delay.coef[rows] > 0)
+        r, j, _ = problem.delay.entries_of(np.asarray(rows, dtype=np.int64))
         extra = (problem.delay.poi[rows][r], j)
     poi_comp, act_comp = coupling_components(problem.A, problem.B, extra)
     # Renumber so that subsystems are the components holding actuators, in actuator order.
@@ -226,7 +230,7 @@ def _class_sizes(counts: IntArray) -> IntArray:
     return padded
 
 
-def setup_counts(B: FloatArray, label: IntArray) -> IntArray:
+def setup_counts(B: FloatArray | sparse.sparray, label: IntArray) -> IntArray:
     """The set-up exchange of a topology, counted per actuator (4 × n_a, the ledger's order).
 
     Each actuator j sends each coupled neighbour k (b_j'b_k != 0: they share a POI) the
@@ -243,21 +247,21 @@ def setup_counts(B: FloatArray, label: IntArray) -> IntArray:
     coupled = (gram != 0).astype(np.int64).multiply(shared).tocsr()
     coupled.setdiag(0)
     coupled.eliminate_zeros()
-    floats = coupled.tolil()
-    messages = (coupled != 0).astype(np.int64).tolil()
+    pairs = coupled.tocoo()
     col_nnz = np.asarray(support.sum(axis=0)).ravel()
     first = np.full(int(label.max(initial=-1)) + 1, n_a, dtype=np.int64)
     np.minimum.at(first, label, np.arange(n_a))
-    for j in range(n_a):
-        head = int(first[label[j]])
-        if head != j:
-            floats[j, head] = int(col_nnz[j])
-            messages[j, head] = 1
-    floats, messages = floats.tocsr(), messages.tocsr()
-    return np.stack([np.asarray(messages.sum(axis=1)).ravel(),
-                     np.asarray(floats.sum(axis=1)).ravel(),
-                     np.asarray(messages.sum(axis=0)).ravel(),
-                     np.asarray(floats.sum(axis=0)).ravel()]).astype(np.int64)
+    head = first[label]
+    # a member's message to its head carries its whole column instead of the shared part
+    members = np.flatnonzero(head != np.arange(n_a))
+    keep = pairs.col != head[pairs.row]
+    senders = np.concatenate([pairs.row[keep], members]).astype(np.int64)
+    receivers = np.concatenate([pairs.col[keep], head[members]]).astype(np.int64)
+    floats = np.concatenate([pairs.data[keep], col_nnz[members]]).astype(np.int64)
+    return np.stack([np.bincount(senders, minlength=n_a),
+                     np.bincount(senders, floats, minlength=n_a),
+                     np.bincount(receivers, minlength=n_a),
+                     np.bincount(receivers, floats, minlength=n_a)]).astype(np.int64)
 
 
 def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
@@ -267,9 +271,8 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
     counts = np.bincount(label, minlength=n_sub)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     padded = _class_sizes(counts)
-    G = sparse.csr_matrix(problem.B).T.tocsr() @ sparse.csr_matrix(problem.B)
-    G = G.tocsr()
-    col_nnz_all = np.asarray((problem.B != 0).sum(axis=0)).ravel()
+    G = sparse.coo_array(problem.B.T @ problem.B)
+    col_nnz_all = np.bincount(problem.B.indices, minlength=problem.n_a)
     weight = problem.alpha * problem.energy_weight
     classes = []
     n_a = problem.n_a
@@ -289,10 +292,9 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
         act_class[flat] = cls_index
         act_spos[flat] = s_of
         act_local[flat] = j_of
-        for s in range(S):
-            idx = gidx[s, real[s]]
-            k = len(idx)
-            P[s, :k, :k] = G[idx][:, idx].toarray() + weight * np.eye(k)
+        in_class = np.zeros(n_a, dtype=bool)
+        in_class[flat] = True
+        _fill_gram(P, G, in_class, act_spos, act_local, real, weight)
         Pd = np.diagonal(P, axis1=1, axis2=2)
         off_sum = np.abs(P).sum(axis=2) - np.abs(Pd)
         jacobi = np.all(off_sum < Pd, axis=1)
@@ -304,6 +306,18 @@ def build_layout(problem: PrimalProblem, rows: IntArray, key: str) -> Layout:
     return Layout(key, label, state_label, tuple(classes), act_class, act_spos, act_local,
                   n_sub, counts.astype(np.int64), sum(int(c.jacobi.sum()) for c in classes),
                   setup_counts(problem.B, label))
+
+
+def _fill_gram(P: FloatArray, G: sparse.coo_array, in_class: BoolArray, spos: IntArray,
+               local: IntArray, real: BoolArray, weight: float) -> None:
+    """P[s, :k, :k] = G_s + w I for each subsystem s of a class (G = B'B; padding keeps
+    its identity rows), scattered from G's entries at once rather than block by block."""
+    s_real, l_real = np.nonzero(real)
+    P[s_real, l_real, l_real] = 0.0
+    mine = in_class[G.row]  # G couples actuators of one subsystem only
+    rows, cols = G.row[mine], G.col[mine]
+    P[spos[rows], local[rows], local[cols]] = G.data[mine]
+    P[s_real, l_real, l_real] += weight
 
 
 class LayoutCache:
