@@ -177,15 +177,38 @@ def _nnls(M: sparse.csc_array, rhs: FloatArray) -> FloatArray:
     if rows * cols <= NNLS_DENSE_ENTRIES:
         return np.asarray(nnls(M.toarray(), rhs)[0])
     pattern = sparse.csr_array(abs(M))
-    _, label = connected_components(pattern.T @ pattern, directed=False)
+    n_blocks, label = connected_components(pattern.T @ pattern, directed=False)
+    coo = sparse.coo_array(M)
+    # every touched row belongs to the one block of the columns that touch it
+    row_block = np.full(rows, -1, dtype=np.int64)
+    row_block[coo.row] = label[coo.col]
+    row_rank, rows_of = _rank_within(row_block, n_blocks)
+    col_rank, cols_of = _rank_within(label.astype(np.int64), n_blocks)
+    n_rows, n_cols = np.array([len(r) for r in rows_of]), np.array([len(c) for c in cols_of])
+    offset = np.concatenate([[0], np.cumsum(n_rows * n_cols)])
+    buffer = np.zeros(int(offset[-1]))
+    block = label[coo.col]
+    np.add.at(buffer, offset[block] + row_rank[coo.row] * n_cols[block] + col_rank[coo.col],
+              coo.data)
     coeffs = np.zeros(cols)
-    order = np.argsort(label, kind="stable")
-    bounds = np.cumsum(np.bincount(label))
-    for block in np.split(order, bounds[:-1]):
-        sub = M[:, block]
-        touched = np.flatnonzero(np.diff(sparse.csr_array(sub).indptr) > 0)
-        coeffs[block] = nnls(sub[touched].toarray(), rhs[touched])[0]
+    for b in range(n_blocks):
+        if n_rows[b]:  # a block no row touches has any c >= 0 optimal: keep 0, as NNLS does
+            dense = buffer[offset[b]:offset[b + 1]].reshape(n_rows[b], n_cols[b])
+            coeffs[cols_of[b]] = nnls(dense, rhs[rows_of[b]])[0]
     return coeffs
+
+
+def _rank_within(label: NDArray[np.int64], count: int
+                 ) -> tuple[NDArray[np.int64], list[NDArray[np.int64]]]:
+    """Each index's rank among the indices of its label (-1: unlabelled), and the indices of
+    each label in ascending order."""
+    rank = np.full(len(label), -1, dtype=np.int64)
+    labelled = np.flatnonzero(label >= 0)
+    order = labelled[np.argsort(label[labelled], kind="stable")]
+    sizes = np.bincount(label[labelled], minlength=count)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    rank[order] = np.arange(len(order)) - np.repeat(starts[:-1], sizes)
+    return rank, np.split(order, starts[1:-1])
 
 
 def certify(

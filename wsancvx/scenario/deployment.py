@@ -370,6 +370,38 @@ def _cover(
     return nodes
 
 
+def _blocks(matrix: sparse.csr_array, row_label: IntArray, col_label: IntArray, count: int
+            ) -> list[FloatArray]:
+    """The dense diagonal blocks of a matrix whose rows and columns are labelled by component
+    (entries join a row and a column of one component; label -1: in no block), all scattered
+    into one buffer at once rather than sliced block by block."""
+    rows_of = np.bincount(row_label[row_label >= 0], minlength=count)
+    cols_of = np.bincount(col_label[col_label >= 0], minlength=count)
+    # position of each row (column) among its component's, in ascending order
+    row_pos = _rank_within(row_label, count)
+    col_pos = _rank_within(col_label, count)
+    size = rows_of * cols_of
+    offset = np.concatenate([[0], np.cumsum(size)])
+    buffer = np.zeros(int(offset[-1]))
+    coo = sparse.coo_array(matrix)
+    component = row_label[coo.row]
+    assert np.all(component == col_label[coo.col]), "an entry joins two components"
+    flat = offset[component] + row_pos[coo.row] * cols_of[component] + col_pos[coo.col]
+    buffer[flat] = coo.data
+    return [buffer[offset[c]:offset[c + 1]].reshape(rows_of[c], cols_of[c])
+            for c in range(count)]
+
+
+def _rank_within(label: IntArray, count: int) -> IntArray:
+    """The rank of each index among the indices with its label (ascending; -1 unlabelled)."""
+    rank = np.full(len(label), -1, dtype=np.int64)
+    labelled = np.flatnonzero(label >= 0)
+    order = labelled[np.argsort(label[labelled], kind="stable")]
+    starts = np.concatenate([[0], np.cumsum(np.bincount(label[labelled], minlength=count))])
+    rank[order] = np.arange(len(order)) - np.repeat(starts[:-1], np.diff(starts))
+    return rank
+
+
 def decompose(A: sparse.csr_array, B: sparse.csr_array) -> tuple[Subsystem, ...]:
     """Split the states into independent subsystems (coupled through A or shared actuators).
 
@@ -377,6 +409,7 @@ def decompose(A: sparse.csr_array, B: sparse.csr_array) -> tuple[Subsystem, ...]
     off-diagonal entries of A or of actuators that act on both. The blocks A_i and B_i are
     small dense arrays.
     """
+    A, B = sparse.csr_array(A), sparse.csr_array(B)  # dense input is accepted too
     n_p = A.shape[0]
     labels, actuator_labels = coupling_components(A, B)
     count = int(labels.max(initial=-1)) + 1
@@ -387,20 +420,12 @@ def decompose(A: sparse.csr_array, B: sparse.csr_array) -> tuple[Subsystem, ...]
     acting = acting[np.argsort(actuator_labels[acting], kind="stable")]
     actuators_of = np.split(acting, np.cumsum(np.bincount(actuator_labels[acting],
                                                           minlength=count))[:count - 1])
-    subsystems = []
-    for index in range(count):
-        states = states_of[index].astype(np.int64)
-        actuators = actuators_of[index].astype(np.int64)
-        rows_A, rows_B = A[states], B[states]
-        subsystems.append(
-            Subsystem(
-                index=index,
-                states=states,
-                actuators=actuators,
-                A=rows_A[:, states].toarray(),
-                B=rows_B[:, actuators].toarray(),
-            )
-        )
+    blocks_A = _blocks(A, labels, labels, count)
+    blocks_B = _blocks(B, labels, np.where(reaching, actuator_labels, -1), count)
+    subsystems = [Subsystem(index=index, states=states_of[index].astype(np.int64),
+                            actuators=actuators_of[index].astype(np.int64),
+                            A=blocks_A[index], B=blocks_B[index])
+                  for index in range(count)]
     assert sum(len(s.states) for s in subsystems) == n_p
     return tuple(subsystems)
 
