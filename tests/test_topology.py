@@ -52,7 +52,7 @@ def test_fig3_partition_clusters_heads_and_messages() -> None:
     topo = build_topology(sc)
     assert list(topo.owner) == [0, 1, 0, 2, 2]
     assert [list(c) for c in topo.clusters] == [[0, 1], [2]]
-    assert topo.weights[0].tolist() == [4, 2, 0]
+    assert topo.weights.toarray()[0].tolist() == [4, 2, 0]
     assert list(topo.heads) == [0, 2]
     assert topo.satisfies_rule and not topo.repaired and not topo.headless
     m = topo.messages
@@ -65,7 +65,7 @@ def test_fig3_partition_clusters_heads_and_messages() -> None:
 
 def test_no_actuator_heads_two_clusters() -> None:
     topo = build_topology(conflict_layout())
-    assert topo.weights.tolist() == [[2, 1, 0], [1, 0, 1]]
+    assert topo.weights.toarray().tolist() == [[2, 1, 0], [1, 0, 1]]
     assert list(topo.heads) == [0, 2]
     assert topo.satisfies_rule
 
@@ -86,7 +86,7 @@ def test_reelection_repairs_when_the_only_member_is_a_head() -> None:
     sc = conflict_layout()
     after = reelect(sc, build_topology(sc), failed_actuators=[2])
     # S4 now reports to A0, the only member of cluster 1; A0 hands cluster 0 over to A1.
-    assert after.weights.tolist() == [[2, 1, 0], [2, 0, 0]]
+    assert after.weights.toarray().tolist() == [[2, 1, 0], [2, 0, 0]]
     assert list(after.heads) == [1, 0]
     assert after.repaired == (1,)
     assert after.satisfies_rule

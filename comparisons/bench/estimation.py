@@ -78,7 +78,7 @@ def _fastest_local_filter(sc: Scenario, steps: int) -> float:
     times = []
     for _ in range(steps):
         z = rng.normal(size=d)
-        (x_pred, P_pred), t_time = timed(time_update, x, P, sc.A, np.zeros(d), Q)
+        (x_pred, P_pred), t_time = timed(time_update, x, P, sc.A.toarray(), np.zeros(d), Q)
         (x, P, _), t_info = timed(information_update, x_pred, P_pred, C, z, sc.config.r_var)
         times.append(t_time + t_info)
     return min(times[WARMUP_STEPS:])

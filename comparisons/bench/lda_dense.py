@@ -52,7 +52,7 @@ def _median_time(method: Method, problem: PrimalProblem, repeats: int
 def row(n: int, repeats: int) -> str:
     """One table row for N = n."""
     problem = dense_instance(n)
-    gram = problem.B.T @ problem.B
+    gram = (problem.B.T @ problem.B).toarray()
     degree = ((gram != 0) & ~np.eye(problem.n_a, dtype=bool)).sum(axis=1)
     t_full, result = _median_time(make_method("lda"), problem, repeats)
     t_one, first = _median_time(make_method("lda", max_outer=1), problem, repeats)

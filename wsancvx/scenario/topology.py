@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from wsancvx.errors import ConfigError
@@ -91,7 +92,8 @@ class Topology:
     owner
         Actuator each sensor reports to, shape (n_s,); -1 when every actuator failed.
     weights
-        Readings of subsystem i's states received by actuator a, shape (κ, n_a).
+        Readings of subsystem i's states received by actuator a, shape (κ, n_a), as a CSR
+        matrix of the positive counts (a cluster is one row's columns).
     clusters
         Ξ_i per subsystem (sorted actuator indices).
     heads
@@ -109,7 +111,7 @@ class Topology:
     """
 
     owner: IntArray
-    weights: IntArray
+    weights: sparse.csr_array
     clusters: tuple[IntArray, ...]
     heads: IntArray
     failed: frozenset[int]
@@ -156,29 +158,51 @@ def voronoi_owner(
     return np.array([alive[min(h)] for h in hits], dtype=np.int64)
 
 
-def cluster_weights(scenario: Scenario, owner: IntArray) -> IntArray:
-    """Readings of each subsystem's states that each actuator receives, shape (κ, n_a)."""
+def cluster_weights(scenario: Scenario, owner: IntArray) -> sparse.csr_array:
+    """Readings of each subsystem's states that each actuator receives, shape (κ, n_a), as
+    a CSR matrix of the positive counts."""
     sensors, pois = scenario.measurement_pairs()
     sub_of = scenario.subsystem_of_state()
-    weights = np.zeros((len(scenario.subsystems), scenario.n_a), dtype=np.int64)
     received = owner[sensors] >= 0
-    np.add.at(weights, (sub_of[pois[received]], owner[sensors[received]]), 1)
+    rows, cols = sub_of[pois[received]], owner[sensors[received]]
+    weights = sparse.csr_array((np.ones(len(rows), dtype=np.int64), (rows, cols)),
+                               shape=(len(scenario.subsystems), scenario.n_a))
+    weights.sum_duplicates()
     return weights
 
 
-def _order_key(weights: IntArray, i: int, a: int) -> tuple[int, int, int]:
-    return (-int(weights[i, a]), i, a)
+class _Pairs:
+    """The (cluster, member) pairs of a weight matrix: members per cluster, weight per pair."""
+
+    def __init__(self, weights: IntArray | sparse.sparray) -> None:
+        matrix = sparse.csr_array(weights)
+        matrix.sum_duplicates()
+        coo = matrix.tocoo()
+        positive = coo.data > 0
+        self.rows = coo.row[positive].astype(np.int64)
+        self.cols = coo.col[positive].astype(np.int64)
+        self.values = coo.data[positive].astype(np.int64)
+        self.kappa = int(matrix.shape[0])
+        bounds = np.searchsorted(self.rows, np.arange(self.kappa + 1))
+        self.members = [self.cols[bounds[i]:bounds[i + 1]] for i in range(self.kappa)]
+        self.weight = dict(zip(zip(self.rows.tolist(), self.cols.tolist(), strict=True),
+                               self.values.tolist(), strict=True))
+
+    def key(self, i: int, a: int) -> tuple[int, int, int]:
+        """The total order of the pairs: heavier first, then lower subsystem, then actuator."""
+        return (-self.weight.get((i, a), 0), i, a)
 
 
 def elect_heads(
-    weights: IntArray, incumbents: dict[int, int] | None = None
+    weights: IntArray | sparse.sparray, incumbents: dict[int, int] | None = None
 ) -> tuple[IntArray, tuple[int, ...], tuple[int, ...]]:
     """Elect one head per non-empty cluster so that no actuator heads two clusters.
 
     Parameters
     ----------
     weights
-        (κ, n_a) readings per (subsystem, actuator); cluster i is ``weights[i] > 0``.
+        (κ, n_a) readings per (subsystem, actuator), dense or sparse; cluster i is
+        ``weights[i] > 0``.
     incumbents
         Heads kept as they are (subsystem → actuator), e.g. after a failure elsewhere.
 
@@ -188,30 +212,26 @@ def elect_heads(
         Head per subsystem (-1 for empty clusters), subsystems whose head came from the
         augmenting-path repair, and actuators heading several clusters (fallback).
     """
-    kappa = weights.shape[0]
-    members = [np.flatnonzero(weights[i] > 0) for i in range(kappa)]
+    pairs = _Pairs(weights)
+    kappa, members = pairs.kappa, pairs.members
     heads = np.full(kappa, -1, dtype=np.int64)
     heading: dict[int, int] = {}  # actuator -> subsystem it heads
     for i, a in (incumbents or {}).items():
-        if weights[i, a] > 0 and a not in heading:
+        if pairs.weight.get((i, a), 0) > 0 and a not in heading:
             heads[i], heading[a] = a, i
     # Greedy in the total order of the pairs = the locally-dominant-pair rule.
-    pairs = sorted(
-        ((i, int(a)) for i in range(kappa) if heads[i] < 0 for a in members[i]),
-        key=lambda p: _order_key(weights, *p),
-    )
-    for i, a in pairs:
+    order = np.lexsort((pairs.cols, pairs.rows, -pairs.values))
+    for i, a in zip(pairs.rows[order].tolist(), pairs.cols[order].tolist(), strict=True):
         if heads[i] < 0 and a not in heading:
             heads[i], heading[a] = a, i
     repaired: list[int] = []
     for i in range(kappa):
-        if heads[i] < 0 and members[i].size and _augment(i, members, weights, heads, heading,
-                                                          set()):
+        if heads[i] < 0 and members[i].size and _augment(i, pairs, heads, heading, set()):
             repaired.append(i)
     shared: set[int] = set()
     for i in range(kappa):
         if heads[i] < 0 and members[i].size:
-            best = min(members[i], key=lambda a: _order_key(weights, i, int(a)))
+            best = min(members[i].tolist(), key=lambda a: pairs.key(i, a))
             heads[i] = int(best)
             shared.add(int(best))
     return heads, tuple(repaired), tuple(sorted(shared))
@@ -219,39 +239,38 @@ def elect_heads(
 
 def _augment(
     i: int,
-    members: list[IntArray],
-    weights: IntArray,
+    pairs: _Pairs,
     heads: IntArray,
     heading: dict[int, int],
     visited: set[int],
 ) -> bool:
     """Kuhn's augmenting path from headless cluster ``i``; True when it found a head."""
-    for a in sorted((int(a) for a in members[i]), key=lambda a: _order_key(weights, i, a)):
+    for a in sorted(pairs.members[i].tolist(), key=lambda a: pairs.key(i, a)):
         if a in visited:
             continue
         visited.add(a)
         other = heading.get(a)
-        if other is None or _augment(other, members, weights, heads, heading, visited):
+        if other is None or _augment(other, pairs, heads, heading, visited):
             heads[i], heading[a] = a, i
             return True
     return False
 
 
 def message_counts(
-    scenario: Scenario, owner: IntArray, weights: IntArray, heads: IntArray,
+    scenario: Scenario, owner: IntArray, weights: IntArray | sparse.sparray, heads: IntArray,
     failed: frozenset[int],
 ) -> MessageCounts:
     """Packets of one step for this partition and these heads."""
     sensors, _ = scenario.measurement_pairs()
     reporting = np.unique(sensors)
     reports = int(np.count_nonzero(owner[reporting] >= 0)) if reporting.size else 0
-    relays = scalars = estimates = 0
+    pairs = _Pairs(weights)
+    relaying = pairs.cols != heads[pairs.rows]  # every member but the head relays
+    relays = int(np.count_nonzero(relaying))
+    scalars = int(pairs.values[relaying].sum())
+    estimates = 0
     for i, sub in enumerate(scenario.subsystems):
         head = int(heads[i])
-        for a in np.flatnonzero(weights[i] > 0):
-            if a != head:
-                relays += 1
-                scalars += int(weights[i, a])
         responsible = [int(a) for a in sub.actuators if int(a) not in failed]
         estimates += sum(1 for a in responsible if a != head)
     return MessageCounts(reports, relays, scalars, estimates)
@@ -271,7 +290,7 @@ def _assemble(
     owner = voronoi_owner(scenario.sensor_xy, scenario.actuator_xy, failed)
     weights = cluster_weights(scenario, owner)
     heads, repaired, shared = elect_heads(weights, incumbents)
-    clusters = tuple(np.flatnonzero(row > 0).astype(np.int64) for row in weights)
+    clusters = tuple(members.astype(np.int64) for members in _Pairs(weights).members)
     headless = tuple(i for i, c in enumerate(clusters) if c.size == 0)
     return Topology(
         owner=owner,
