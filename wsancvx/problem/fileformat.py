@@ -1,9 +1,12 @@
-"""The ``wsancvx-pp-v1`` JSON format of one instance of PP (see ``docs/formats.md``).
+"""The instance formats of PP (see ``docs/formats.md``): ``wsancvx-pp-v1`` (dense JSON) and
+``wsancvx-pp-v2`` (CSR matrices, in JSON or in a ``.npz`` container).
 
 This module checks the *structure* of untrusted data (keys, JSON types, list lengths
-against the sizes that ``x_hat`` and ``E_res`` declare) before any large array is built,
-and hands plain fields to :class:`~wsancvx.problem.primal.PrimalProblem`, which validates
-the values once, on construction.
+against the sizes that ``x_hat`` and ``E_res`` declare; for v2 every CSR part: shape,
+index dtype and range, monotone row pointers, sorted indices without duplicates, finite
+values) before the problem is built, and hands plain fields to
+:class:`~wsancvx.problem.primal.PrimalProblem`, which validates the values once, on
+construction.
 """
 
 from __future__ import annotations

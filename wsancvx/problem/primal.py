@@ -8,8 +8,10 @@ PP(k) is::
                 u_min <= u <= u_max
 
 Every back-end is generated from a :class:`PrimalProblem`; nothing about PP is re-derived
-elsewhere. The object is validated once, on construction; it reads and writes the
-``wsancvx-pp-v1`` JSON format (``docs/formats.md``).
+elsewhere. The object is validated once, on construction; A, B and the delay coefficients
+are held as CSR matrices (a network's couplings are local, so their number grows with the
+network, not with its square). It reads and writes the dense ``wsancvx-pp-v1`` JSON format
+and the sparse ``wsancvx-pp-v2`` format, JSON or ``.npz`` (``docs/formats.md``).
 """
 
 from __future__ import annotations
