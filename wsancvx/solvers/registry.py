@@ -73,6 +73,9 @@ def _qp(name: str, backend: str, package: str) -> MethodInfo:
 _TABLE: tuple[MethodInfo, ...] = (
     MethodInfo("clarabel", "wsancvx.solvers.clarabel_:ClarabelMethod", ("cvxpy", "clarabel"),
                "(core)", True, "CVXPY -> Clarabel, DPP-parameterised, scaled (reference)"),
+    MethodInfo("clarabel-direct", "wsancvx.solvers.clarabel_direct:ClarabelDirectMethod",
+               ("clarabel",), "(core)", True,
+               "PP as a cone program straight into Clarabel (no CVXPY), updated in place"),
     MethodInfo("ipopt", "wsancvx.solvers.ipopt_:IpoptMethod", ("casadi",), "nlp", True,
                "CasADi NLP -> Ipopt, functions built once per structure"),
     _qp("osqp", "osqp", "osqp"),
