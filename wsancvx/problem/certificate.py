@@ -164,12 +164,18 @@ def certify(
     lam_energy: FloatArray | None = None,
     lam_delay: FloatArray | None = None,
     refit_above: float = 1e-7,
+    compiled: bool = True,
 ) -> Certificate:
     """Compute the certificate of a point u (and multipliers, fitted when not given).
 
     When the given multipliers leave a gap bound above ``refit_above``, multipliers fitted by
     NNLS are tried as well and the tighter of the two (valid) lower bounds is kept.
+    ``compiled`` computes the terms in one compiled pass
+    (:mod:`wsancvx.problem.certify_terms`); ``False`` evaluates them with the problem's
+    NumPy methods (:func:`reference_certificate`, the readable definition). The two differ
+    only in the order of floating-point sums.
     """
+    _certificate = _compiled_certificate if compiled else reference_certificate
     u = np.asarray(u, dtype=np.float64)
     estimated = lam_energy is None or (problem.m_delay > 0 and lam_delay is None)
     if not estimated and not (np.all(np.isfinite(np.asarray(lam_energy, dtype=np.float64)))
@@ -243,13 +249,26 @@ def _stationarity_scale(problem: PrimalProblem, u: FloatArray, grad_J: FloatArra
                      for part in (offset_term, quadratic_term, energy_term, constraint_terms)))
 
 
-def _certificate(
+def _compiled_certificate(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArray,
+                          lam_delay: FloatArray | None, estimated: bool) -> Certificate:
+    """:func:`reference_certificate` from :func:`~wsancvx.problem.certify_terms.terms`."""
+    from wsancvx.problem import certify_terms as ct  # compiled on first use
+
+    lam_t = lam_delay if lam_delay is not None and problem.m_delay else np.zeros(0)
+    values = ct.certificate_terms(problem, u, lam_energy, lam_t)
+    return Certificate(float(values[ct.VIOLATION]), float(values[ct.STATIONARITY]),
+                       float(values[ct.COMPLEMENTARITY]), float(values[ct.GAP]),
+                       float(values[ct.LOWER]), float(values[ct.UPPER]), estimated)
+
+
+def reference_certificate(
     problem: PrimalProblem,
     u: FloatArray,
     lam_energy: FloatArray,
     lam_delay: FloatArray | None,
     estimated: bool,
 ) -> Certificate:
+    """The certificate of u with the given multipliers, from the problem's NumPy methods."""
     lam_e = np.maximum(np.asarray(lam_energy, dtype=np.float64), 0.0)
     lam_t = (
         np.maximum(np.asarray(lam_delay, dtype=np.float64), 0.0)

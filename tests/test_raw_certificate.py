@@ -1,0 +1,146 @@
+"""The compiled certificate equals the NumPy definition, term by term, on many instances.
+
+The points are optima, perturbed optima (every term of ∇L, L and the bounds then matters:
+dropping one changes the certificate by far more than rounding), points outside the box
+(the feasible-upper-bound path), points at u_j = 0 inside a delay row (infinite terms), and
+arbitrary non-negative and negative multipliers. Both forms run on the same instance object.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tests.reference_problems import reference_problems
+from wsancvx.problem import DelayRows, PrimalProblem
+from wsancvx.problem.certificate import Certificate, certify, reference_certificate
+from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
+from wsancvx.scenario import build_scenario, preset
+from wsancvx.simulation.noise_free import problem_sequence
+from wsancvx.solvers import make_method
+
+#: Rounding allowance: the two forms sum in different orders. Relative for the values, and
+#: absolute for the ratios whose numerator is a cancellation (≈ 1e-16 of its scale).
+REL, ABS = 1e-11, 1e-13
+
+
+def assert_same(fast: Certificate, reference: Certificate) -> None:
+    """Every field equal up to the order of floating-point sums."""
+    assert fast.multipliers_estimated == reference.multipliers_estimated
+    for name in ("max_violation", "lower_bound", "upper_bound"):
+        a, b = getattr(fast, name), getattr(reference, name)
+        if not math.isfinite(b):
+            assert a == b, name
+        else:
+            assert a == pytest.approx(b, rel=REL, abs=1e-300), name
+    for name in ("stationarity", "complementarity", "gap_bound"):
+        a, b = getattr(fast, name), getattr(reference, name)
+        if not math.isfinite(b):
+            assert a == b, name
+        else:
+            assert a == pytest.approx(b, rel=1e-9, abs=ABS), name
+    assert fast.is_optimal() == reference.is_optimal()
+
+
+def compare(problem: PrimalProblem, u, lam_e, lam_t) -> Certificate:
+    u = np.asarray(u, dtype=np.float64)
+    fast = certify(problem, u, lam_e, lam_t)
+    slow = certify(problem, u, lam_e, lam_t, compiled=False)
+    assert_same(fast, slow)
+    # also the inner form directly (no refit), so that the multipliers given are the ones used
+    if lam_e is not None and (lam_t is not None or not problem.m_delay):
+        from wsancvx.problem.certificate import _compiled_certificate
+
+        assert_same(_compiled_certificate(problem, u, lam_e, lam_t, False),
+                    reference_certificate(problem, u, lam_e, lam_t, False))
+    return fast
+
+
+def _instances() -> list[PrimalProblem]:
+    out = [case.problem for case in reference_problems()]
+    for seed in (0, 1, 2):
+        out.append(relax_infeasible_rows(first_step_problem(build_scenario(preset("paper"),
+                                                                           seed)))[0])
+    loop = list(problem_sequence(build_scenario(preset("paper"), 3), 6, "clarabel"))
+    out += [relax_infeasible_rows(p)[0] for p in loop[1:]]
+    first = out[-1]
+    # an empty battery and negative outputs allowed
+    E = first.E_res.copy()
+    E[0] = 0.0
+    out.append(first.replace(E_res=E, u_min=np.full(first.n_a, -first.u_max[0])))
+    out.append(first.without_delay())
+    return out
+
+
+INSTANCES = _instances()
+
+
+@pytest.mark.parametrize("index", range(len(INSTANCES)))
+def test_fast_certificate_equals_reference_on_solutions_and_perturbations(index: int) -> None:
+    problem = INSTANCES[index]
+    rng = np.random.default_rng(index)
+    result = make_method("lda").solve(problem)
+    if result.u is None:  # infeasible: certify points anyway
+        u0 = problem.feasibility().u_cap
+        lam_e0, lam_t0 = np.ones(problem.n_a), np.ones(problem.m_delay)
+    else:
+        u0, lam_e0, lam_t0 = result.u, result.lam_energy, result.lam_delay
+    certified = compare(problem, u0, lam_e0, lam_t0)
+    if result.status.value == "optimal":
+        assert certified.is_optimal()
+    for size in (1e-9, 1e-6, 1e-3, 1e-1):
+        u = u0 * (1 + size * rng.standard_normal(problem.n_a))
+        lam_e = np.abs(lam_e0) * (1 + rng.standard_normal(problem.n_a)) + size
+        lam_t = np.abs(lam_t0) * (1 + rng.standard_normal(problem.m_delay)) + size
+        compare(problem, u, lam_e, lam_t)  # negative multipliers included (dropped by both)
+        compare(problem, u, None, None)  # fitted multipliers
+    lo, hi = problem.box
+    compare(problem, hi * 1.01 + 0.01, lam_e0, lam_t0)  # outside the box
+    compare(problem, lo - 0.01, lam_e0, lam_t0)
+    if problem.m_delay:
+        u = u0.copy()
+        u[problem.delay.entries[1][0]] = 0.0  # a delay term at u_j = 0: infinite
+        cert = compare(problem, u, lam_e0, lam_t0)
+        assert cert.max_violation == math.inf
+
+
+@settings(max_examples=40, deadline=None)
+@given(scale=st.floats(1e-4, 1e4), shift=st.floats(-0.5, 0.5),
+       weight=st.floats(0.0, 10.0), seed=st.integers(0, 2**16))
+def test_fast_certificate_equals_reference_at_random_points(scale: float, shift: float,
+                                                             weight: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    problem = INSTANCES[len(reference_problems()) + seed % 3]
+    u = problem.feasibility().u_cap * (1 + shift * rng.random(problem.n_a))
+    lam_e = weight * rng.random(problem.n_a) * scale
+    lam_t = weight * rng.random(problem.m_delay) * scale
+    compare(problem, u, lam_e, lam_t)
+
+
+def test_fast_certificate_rejects_a_wrong_answer() -> None:
+    """J 1e-4 above J*, and a delay row violated by 1e-4: neither certifies, in either form."""
+    problem = INSTANCES[len(reference_problems())]
+    result = make_method("clarabel").solve(problem)
+    assert certify(problem, result.u, result.lam_energy, result.lam_delay).is_optimal()
+    lo, hi = problem.box
+    worse = np.clip(result.u * (1 + 1e-2), lo, hi)
+    assert problem.objective(worse) > result.objective
+    for point in (worse, result.u * (1 - 1e-4)):
+        fast = compare(problem, point, result.lam_energy, result.lam_delay)
+        assert not fast.is_optimal()
+
+
+def test_fresh_instance_gives_the_same_certificate() -> None:
+    """The compiled form reads only the instance's arrays: a fresh copy certifies the same."""
+    problem = INSTANCES[len(reference_problems()) + 1]
+    result = make_method("lda").solve(problem)
+    delay = problem.delay
+    copy = problem.replace(delay=DelayRows(coef=delay.coef, T_th=delay.T_th, T_d=delay.T_d,
+                                           poi=delay.poi))
+    a = certify(problem, result.u, result.lam_energy, result.lam_delay)
+    b = certify(copy, result.u, result.lam_energy, result.lam_delay)
+    assert a == b
