@@ -53,6 +53,66 @@ def _nan_max(current: float, value: float) -> float:
 
 
 @njit(cache=True)
+def _boxes(weight: float, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
+           indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
+           ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(energy box's lower end, u_cap, implied box's lower end, bound scale), as
+    :attr:`PrimalProblem.energy_box`, :attr:`~PrimalProblem.box` and
+    :attr:`~PrimalProblem.bound_scale` define them (the same operations, so the same bits)."""
+    n = u_min.shape[0]
+    e_lo, cap, lo, scale = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    implied = np.zeros(n)
+    for i in range(indptr.shape[0] - 1):
+        for e in range(indptr[i], indptr[i + 1]):
+            implied[cols[e]] = max(implied[cols[e]], values[e] / budget[i])
+    output_scale = 0.0
+    for j in range(n):
+        radius = math.sqrt(E_res[j] / weight)
+        e_lo[j], cap[j] = max(u_min[j], -radius), min(u_max[j], radius)
+        root = math.sqrt(implied[j])
+        lo[j] = max(e_lo[j], root) if root > 0 else e_lo[j]
+        output_scale = max(output_scale, u_max[j] - u_min[j],
+                           max(abs(u_min[j]), abs(u_max[j])))
+    for j in range(n):
+        width, magnitude = u_max[j] - u_min[j], max(abs(u_min[j]), abs(u_max[j]))
+        if width > 0:
+            scale[j] = width
+        elif magnitude > 0:
+            scale[j] = magnitude
+        else:
+            scale[j] = output_scale if output_scale > 0 else 1.0
+    return e_lo, cap, lo, scale
+
+
+@njit(cache=True)
+def _feasible(e_lo: FloatArray, cap: FloatArray, scale: FloatArray, indptr: IntArray,
+              cols: IntArray, values: FloatArray, budget: FloatArray,
+              row_slack: FloatArray) -> bool:
+    """The closed-form check of :meth:`PrimalProblem.feasibility` (each delay row at u_cap,
+    each actuator's bounds against its energy row); fills ``row_slack``."""
+    feasible = True
+    for j in range(e_lo.shape[0]):
+        if e_lo[j] > cap[j] + 1e-12 * scale[j]:
+            feasible = False
+    _delay_terms(cap, indptr, cols, values, row_slack)
+    for i in range(budget.shape[0]):
+        row_slack[i] = budget[i] - row_slack[i]
+        if not row_slack[i] >= 0:
+            feasible = False
+    return feasible
+
+
+@njit(cache=True)
+def feasible(weight: float, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
+             indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
+             ) -> bool:
+    """Whether PP is feasible (the verdict of :meth:`PrimalProblem.feasibility`)."""
+    e_lo, cap, _, scale = _boxes(weight, E_res, u_min, u_max, indptr, cols, values, budget)
+    return _feasible(e_lo, cap, scale, indptr, cols, values, budget,
+                     np.empty(budget.shape[0]))
+
+
+@njit(cache=True)
 def _delay_terms(u: FloatArray, indptr: IntArray, cols: IntArray, values: FloatArray,
                  out: FloatArray) -> None:
     """G_i(u) = Σ_j coef_ij / u_j², inf where a term has u_j <= 0."""
@@ -141,16 +201,17 @@ def _upper_bound(u: FloatArray, J: float, violation: float, feasible: bool, lo: 
 def terms(u: FloatArray, lam_energy: FloatArray, lam_delay: FloatArray, alpha: float,
           weight: float, offset: FloatArray, b_ptr: IntArray, b_col: IntArray,
           b_val: FloatArray, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
-          scale: FloatArray, lo: FloatArray, hi: FloatArray, indptr: IntArray,
-          cols: IntArray, values: FloatArray, budget: FloatArray, feasible: bool,
-          u_cap: FloatArray, row_slack: FloatArray) -> FloatArray:
+          indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
+          ) -> FloatArray:
     """(violation, J, stationarity, complementarity, lower, upper, gap) of a point.
 
     ``lam_energy`` and ``lam_delay`` are the multipliers as given (negative parts are
-    dropped here, as in ``reference_certificate``); ``lo``/``hi`` the implied box, ``scale`` the
-    bound scale, ``feasible``/``u_cap``/``row_slack`` the closed-form feasibility check.
+    dropped here, as in ``reference_certificate``). The implied box, the bound scale and
+    the feasibility check (u_cap, the rows' slack at it) are derived here from the same
+    data and by the same operations as the problem's own properties.
     """
     n, n_p, m = u.shape[0], offset.shape[0], budget.shape[0]
+    e_lo, hi, lo, scale = _boxes(weight, E_res, u_min, u_max, indptr, cols, values, budget)
     inf = math.inf
     out = np.array([inf, inf, inf, inf, -inf, inf, inf])
     residual = np.empty(n_p)
@@ -215,9 +276,13 @@ def terms(u: FloatArray, lam_energy: FloatArray, lam_delay: FloatArray, alpha: f
     stationarity = residual_max / abs(stat_scale) if stat_scale != 0 else residual_max
     complementarity = complementarity / abs(J) if J != 0 else complementarity
     lower = max(lagrangian - decrease, 0.0)
-    upper = _upper_bound(u, J, violation, feasible, lo, hi, u_cap, np.asarray(row_slack),
-                         indptr, cols, values, budget, offset, b_ptr, b_col, b_val,
-                         weight_alpha, residual)
+    upper = J
+    if violation != 0.0:
+        row_slack = np.empty(m)
+        is_feasible = _feasible(e_lo, hi, scale, indptr, cols, values, budget, row_slack)
+        upper = _upper_bound(u, J, violation, is_feasible, lo, hi, hi, row_slack, indptr,
+                             cols, values, budget, offset, b_ptr, b_col, b_val, weight_alpha,
+                             residual)
     spread = max(max(J - lower, upper - J), 0.0)
     gap = spread / abs(J) if J != 0 else spread
     if math.isnan(gap):
@@ -232,11 +297,16 @@ def certificate_terms(problem: PrimalProblem, u: FloatArray, lam_energy: FloatAr
     """:func:`terms` of a point of ``problem`` (see :data:`VIOLATION` and the others)."""
     b_ptr, b_col, b_val = b_csr(problem)
     indptr, cols, values, budget = delay_entries(problem)
-    lo, hi = problem.box
-    feasibility = problem.feasibility()
     lam_t = np.asarray(lam_delay, dtype=np.float64) if problem.m_delay else np.zeros(0)
     return terms(u, np.asarray(lam_energy, dtype=np.float64), lam_t, problem.alpha,
                  problem.energy_weight, problem.offset, b_ptr, b_col, b_val, problem.E_res,
-                 problem.u_min, problem.u_max, problem.bound_scale, lo, hi, indptr, cols,
-                 values, budget, feasibility.feasible, feasibility.u_cap,
-                 np.asarray(feasibility.row_slack, dtype=np.float64))
+                 problem.u_min, problem.u_max, indptr, cols, values, budget)
+
+
+def is_feasible(problem: PrimalProblem) -> bool:
+    """The verdict of :meth:`PrimalProblem.feasibility` in one compiled pass (the pre-check
+    of every solve; the full :class:`~wsancvx.problem.primal.Feasibility`, with the rows and
+    actuators to blame, is computed only for an infeasible instance)."""
+    indptr, cols, values, budget = delay_entries(problem)
+    return bool(feasible(problem.energy_weight, problem.E_res, problem.u_min, problem.u_max,
+                         indptr, cols, values, budget))

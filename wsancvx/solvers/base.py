@@ -20,6 +20,7 @@ from wsancvx.errors import MethodNotApplicable
 from wsancvx.options import Option, validate_options
 from wsancvx.problem import PrimalProblem
 from wsancvx.problem.certificate import Certificate, certify
+from wsancvx.problem.certify_terms import is_feasible
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.solvers.registry import delay_methods
 from wsancvx.typing import FloatArray
@@ -89,8 +90,9 @@ class Method:
                 f"method {self.name!r} solves box-constrained QPs only, and this instance has "
                 f"{problem.m_delay} delay row(s); use one of: {', '.join(delay_methods())}"
             )
-        feasibility = problem.feasibility()
-        if not feasibility.feasible:
+        # the compiled verdict first; the full check (which names the rows and actuators to
+        # blame) only when that verdict is "infeasible"
+        if not is_feasible(problem) and not (feasibility := problem.feasibility()).feasible:
             rows = ", ".join(map(str, feasibility.infeasible_rows[:10]))
             parts = []
             if feasibility.infeasible_rows:
