@@ -144,3 +144,28 @@ def test_fresh_instance_gives_the_same_certificate() -> None:
     a = certify(problem, result.u, result.lam_energy, result.lam_delay)
     b = certify(copy, result.u, result.lam_energy, result.lam_delay)
     assert a == b
+
+
+def _feasibility_cases() -> list[PrimalProblem]:
+    out = list(INSTANCES)
+    for seed in range(6):  # unrelaxed first steps: some have rows no output can meet
+        out.append(first_step_problem(build_scenario(preset("paper"), seed)))
+    first = INSTANCES[len(reference_problems())]
+    u_min = np.full(first.n_a, 0.5)
+    E = first.E_res.copy()
+    E[3] = 0.0  # u_min > 0 with an empty battery: the actuator's bounds and energy clash
+    out.append(first.replace(u_min=u_min, E_res=E))
+    return out
+
+
+@pytest.mark.parametrize("problem", _feasibility_cases())
+def test_compiled_feasibility_verdict_equals_the_full_check(problem: PrimalProblem) -> None:
+    from wsancvx.problem.certify_terms import is_feasible
+
+    assert is_feasible(problem) == problem.feasibility().feasible
+
+
+def test_infeasible_cases_are_present() -> None:
+    verdicts = [p.feasibility().feasible for p in _feasibility_cases()]
+    assert not all(verdicts) and any(verdicts)
+    assert any(p.feasibility().infeasible_actuators for p in _feasibility_cases())
