@@ -22,6 +22,7 @@ Phases
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,6 +82,10 @@ class Ledger:
         """One counter (e.g. ``"sent_messages"``) summed over phases, per actuator."""
         return np.asarray(self.counts[:, COUNTERS.index(key)].sum(axis=0))
 
+    def lazy_dict(self) -> LazyDict:
+        """:meth:`to_dict`, computed when first read (the ledger must not change after)."""
+        return LazyDict(self.to_dict)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form stored in ``SolveResult.extras["ledger"]``."""
         totals = self.counts.sum(axis=2).tolist()
@@ -102,3 +107,124 @@ class Ledger:
                 "inner": list(self.subsystem_inner),
             },
         }
+
+
+class LazyDict(dict[str, Any]):
+    """A dict whose contents are computed on first use (any read, copy, JSON or pickle).
+
+    The ledger of a step is kept as arrays until someone looks at it: building its JSON
+    form (per-actuator lists of every phase and counter) costs more than a small step's
+    certificate, and a closed loop rarely reads it. Until then the storage holds one
+    placeholder key, so that even C-level readers that test the size first (``json``)
+    go through :meth:`items`.
+    """
+
+    _PENDING = "__pending__"
+
+    def __init__(self, build: Callable[[], dict[str, Any]]) -> None:
+        super().__init__({self._PENDING: True})
+        self._build: Callable[[], dict[str, Any]] | None = build
+
+    def _fill(self) -> None:
+        if self._build is not None:
+            build, self._build = self._build, None
+            dict.clear(self)
+            dict.update(self, build())
+
+    def __getitem__(self, key: str) -> Any:
+        self._fill()
+        return dict.__getitem__(self, key)
+
+    def __contains__(self, key: object) -> bool:
+        self._fill()
+        return dict.__contains__(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        self._fill()
+        return dict.__iter__(self)
+
+    def __len__(self) -> int:
+        self._fill()
+        return dict.__len__(self)
+
+    def __repr__(self) -> str:
+        self._fill()
+        return dict.__repr__(self)
+
+    def __eq__(self, other: object) -> bool:
+        self._fill()
+        if isinstance(other, LazyDict):
+            other._fill()
+        return dict.__eq__(self, other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        self._fill()
+        return (dict, (dict(self.items()),))
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        self._fill()
+        dict.__setitem__(self, key, value)
+
+    def __delitem__(self, key: str) -> None:
+        self._fill()
+        dict.__delitem__(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:  # type: ignore[override]
+        self._fill()
+        return dict.get(self, key, default)
+
+    def keys(self) -> Any:
+        self._fill()
+        return dict.keys(self)
+
+    def values(self) -> Any:
+        self._fill()
+        return dict.values(self)
+
+    def items(self) -> Any:
+        self._fill()
+        return dict.items(self)
+
+    def copy(self) -> dict[str, Any]:
+        self._fill()
+        return dict(dict.items(self))
+
+    def __copy__(self) -> dict[str, Any]:
+        return self.copy()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> dict[str, Any]:
+        import copy
+
+        return copy.deepcopy(self.copy(), memo)
+
+    def setdefault(self, key: str, default: Any = None) -> Any:  # type: ignore[override]
+        self._fill()
+        return dict.setdefault(self, key, default)
+
+    def pop(self, key: str, *default: Any) -> Any:  # type: ignore[override]
+        self._fill()
+        return dict.pop(self, key, *default)
+
+    def popitem(self) -> tuple[str, Any]:
+        self._fill()
+        return dict.popitem(self)
+
+    def update(self, *args: Any, **kwargs: Any) -> None:
+        self._fill()
+        dict.update(self, *args, **kwargs)
+
+    def clear(self) -> None:
+        self._build = None
+        dict.clear(self)
+
+    def __or__(self, other: Any) -> dict[str, Any]:  # type: ignore[override]
+        return self.copy() | other
+
+    def __ror__(self, other: Any) -> dict[str, Any]:  # type: ignore[override]
+        return dict(other) | self.copy()
+
+    def __ior__(self, other: Any) -> LazyDict:  # type: ignore[override]
+        self.update(other)
+        return self

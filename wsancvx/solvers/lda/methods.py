@@ -124,12 +124,42 @@ class LDAMethod(Method):
                                       o["max_outer"], o["max_inner"], o["rho0"])
         self.warm = bool(o["warm"])
         self._layouts = LayoutCache()
-        self._memory: dict[int, float] = {}
+        # λ̂ by POI of every row seen (0: never seen), and the state of the last result
+        self._memory = np.zeros(0)
+        self._last_state: dict[str, list[Any]] | None = None
+        self._last_groups: tuple[Any, ...] | None = None
         self._solves = 0  # with the seed, selects the message streams of a solve
+
+    def _layout(self, problem: PrimalProblem) -> tuple[Layout, RowGroups, bool]:
+        """The layout and row groups, re-used while topology and delay support repeat.
+
+        They depend only on A's and B's arrays, α Δ k_p and the delay rows' support (CSR
+        pointer and columns); a closed loop passes the same A and B objects every step.
+        """
+        indptr, cols, _, _ = problem.delay_csr
+        support = (indptr.tobytes(), cols.tobytes())
+        weight = problem.alpha * problem.energy_weight
+        last = self._last_groups
+        if last is not None and last[0] is problem.A and last[1] is problem.B and \
+                last[2] == weight and last[3] == support:
+            return last[4], last[5], False
+        layout, groups, fresh = self._layouts.get(problem)
+        self._last_groups = (problem.A, problem.B, weight, support, layout, groups)
+        return layout, groups, fresh
+
+    def _remember(self, problem: PrimalProblem, lam_delay: FloatArray) -> None:
+        """Keep λ̂ of every row by POI (a row that returns later starts from it)."""
+        if problem.delay is None or not problem.delay.m:
+            return
+        poi = problem.delay.poi
+        top = int(poi.max()) + 1
+        if top > len(self._memory):
+            self._memory = np.concatenate([self._memory, np.zeros(top - len(self._memory))])
+        self._memory[poi] = lam_delay * problem.delay.budget
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         start = time.perf_counter()
-        layout, groups, fresh = self._layouts.get(problem)
+        layout, groups, fresh = self._layout(problem)
         rows = groups.rows
         warm = warm_start if self.warm else None
         lam_hat0 = self._start_multipliers(problem, rows, warm)
@@ -144,7 +174,8 @@ class LDAMethod(Method):
         solve = time.perf_counter() - start - setup
         ledger = _ledger(layout, run)
         state = _state(problem, lam_delay)
-        self._memory.update(zip(state["poi"], state["lam_hat"], strict=True))
+        self._remember(problem, lam_delay)
+        self._last_state = state
         certified = bool(run.done.all())
         gap = float(run.gap.max(initial=0.0))
         viol = float(run.viol.max(initial=0.0))
@@ -181,9 +212,18 @@ class LDAMethod(Method):
         """λ̂ of the multi-actuator rows from the previous step, by POI (0 for new rows)."""
         if warm is None or problem.delay is None or not len(rows):
             return np.zeros(len(rows))
-        previous = _previous_multipliers(warm)
         pois = problem.delay.poi[rows]
-        return np.array([previous.get(int(p), self._memory.get(int(p), 0.0)) for p in pois])
+        if int(pois.max()) < len(self._memory):
+            remembered = self._memory[pois]
+        else:
+            remembered = np.zeros(len(rows))
+            known = pois < len(self._memory)
+            remembered[known] = self._memory[pois[known]]
+        if warm.extras.get("lda_state") is self._last_state:
+            return remembered  # our own last result: the memory holds its values already
+        previous = _previous_multipliers(warm)
+        return np.array([previous.get(int(p), r) for p, r in zip(pois, remembered,
+                                                                  strict=True)])
 
 
 class PaperLDAMethod(Method):
@@ -269,11 +309,11 @@ def _from_ledger(
     message: str,
     extras: dict[str, Any],
 ) -> RawSolution:
-    """The result of a distributed run: iterations and messages come from its ledger."""
-    counts = ledger.to_dict()
+    """The result of a distributed run: iterations and messages come from its ledger (kept
+    as arrays; its JSON form is built when first read)."""
     return RawSolution(
         status=status, u=u, lam_energy=lam_energy, lam_delay=lam_delay,
-        iterations={"outer": counts["n_lambda"], "inner": counts["n_u"]},
-        messages=counts["messages"], setup_time_s=setup, solve_time_s=solve, message=message,
-        extras={"ledger": counts, **extras},
+        iterations={"outer": ledger.n_lambda, "inner": ledger.n_u},
+        messages=ledger.messages, setup_time_s=setup, solve_time_s=solve, message=message,
+        extras={"ledger": ledger.lazy_dict(), **extras},
     )
