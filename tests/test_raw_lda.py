@@ -87,3 +87,36 @@ def test_row_groups_follow_the_delay_support() -> None:
     np.testing.assert_array_equal(a.u, b.u)
     assert a.objective == pytest.approx(make_method("clarabel").solve(fewer).objective,
                                         rel=1e-7)
+
+
+def test_trusted_construction_equals_the_validated_one() -> None:
+    from wsancvx.errors import ProblemError
+    from wsancvx.problem.construction import build_problem
+
+    scenario = build_scenario(preset("paper"), 2)
+    x_hat = np.full(scenario.n_p, scenario.config.x0) + np.linspace(0.0, 1.0, scenario.n_p)
+    E_res = np.full(scenario.n_a, scenario.config.E0)
+    trusted = build_problem(scenario, x_hat, E_res)
+    validated = trusted.replace()  # the validating constructor on the same fields
+    for name in ("A", "B", "x_hat", "x_star", "u_min", "u_max", "E_res"):
+        np.testing.assert_array_equal(getattr(trusted, name), getattr(validated, name))
+        assert getattr(trusted, name).dtype == getattr(validated, name).dtype == np.float64
+    for name in ("alpha", "dt", "k_p"):
+        assert type(getattr(trusted, name)) is float and \
+            getattr(trusted, name) == getattr(validated, name)
+    for name in ("coef", "T_th", "poi"):
+        np.testing.assert_array_equal(getattr(trusted.delay, name), getattr(validated.delay, name))
+        assert getattr(trusted.delay, name).dtype == getattr(validated.delay, name).dtype
+    assert trusted.delay.T_d == validated.delay.T_d
+    a = make_method("lda").solve(trusted)
+    b = make_method("lda").solve(validated)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert a.certificate == b.certificate
+    # what changes per step is still checked
+    with pytest.raises(ProblemError, match="x_hat"):
+        build_problem(scenario, np.full(scenario.n_p, np.nan), E_res)
+    with pytest.raises(ProblemError, match="E_res"):
+        build_problem(scenario, x_hat, -E_res)
+    # a caller's own model goes through the validating constructor
+    with pytest.raises(ProblemError, match="B"):
+        build_problem(scenario, x_hat, E_res, B=np.full_like(scenario.B, np.inf))

@@ -161,20 +161,50 @@ def build_problem(
         T_d_step = cfg.T_d if T_d is None else float(T_d)
         T_th = delay_threshold(scenario, error, rows, T_d_step)
         delay = DelayRows(coef=coef, T_th=np.full(len(rows), T_th), T_d=T_d_step, poi=rows)
-    return PrimalProblem(
-        A=A,
-        B=B,
-        x_hat=x_hat,
-        x_star=scenario.x_star,
-        alpha=cfg.alpha,
-        dt=cfg.dt,
-        k_p=cfg.k_p,
-        u_min=np.full(scenario.n_a, cfg.u_min),
-        u_max=np.full(scenario.n_a, cfg.u_max),
-        E_res=np.asarray(E_res, dtype=np.float64),
-        delay=delay,
-        meta={"seed": scenario.seed, "n_a": scenario.n_a, "n_p": scenario.n_p},
-    )
+    fields = {
+        "A": A, "B": B, "x_hat": x_hat, "x_star": scenario.x_star, "alpha": cfg.alpha,
+        "dt": cfg.dt, "k_p": cfg.k_p, "u_min": np.full(scenario.n_a, cfg.u_min),
+        "u_max": np.full(scenario.n_a, cfg.u_max),
+        "E_res": np.asarray(E_res, dtype=np.float64),
+    }
+    meta = {"seed": scenario.seed, "n_a": scenario.n_a, "n_p": scenario.n_p}
+    if _trusted_parts(scenario, A, B, fields):
+        # every step of a loop: the scenario's validated parts are not re-validated
+        return PrimalProblem._trusted(delay=delay, meta=meta, **fields)
+    return PrimalProblem(delay=delay, meta=meta, **fields)
+
+
+def _trusted_parts(scenario: Scenario, A: FloatArray, B: FloatArray,
+                   fields: dict[str, object]) -> bool:
+    """Whether the constant parts are the scenario's own float arrays (validated when the
+    scenario was built) and the per-step arrays have the scenario's sizes; a caller's own
+    model (Ã, B̃) or an E_res of another shape goes through the validating constructor."""
+    E_res = fields["E_res"]
+    x_hat = fields["x_hat"]
+    return (A is scenario.A and B is scenario.B and isinstance(E_res, np.ndarray)
+            and isinstance(x_hat, np.ndarray) and E_res.shape == (scenario.n_a,)
+            and x_hat.shape == (scenario.n_p,) and scenario.B.dtype == np.float64
+            and scenario.A.dtype == np.float64 and _validated(scenario))
+
+
+def _validated(scenario: Scenario) -> bool:
+    """Whether the scenario's constant parts passed the constructor's checks once (memoised
+    on the scenario object; the first step of a scenario pays them)."""
+    hit = _VALIDATED.get(id(scenario))
+    if hit is not None and hit[0] is scenario:
+        return True
+    cfg = scenario.config
+    PrimalProblem(A=scenario.A, B=scenario.B, x_hat=np.zeros(scenario.n_p),
+                  x_star=scenario.x_star, alpha=cfg.alpha, dt=cfg.dt, k_p=cfg.k_p,
+                  u_min=np.full(scenario.n_a, cfg.u_min), u_max=np.full(scenario.n_a, cfg.u_max),
+                  E_res=np.zeros(scenario.n_a))
+    if len(_VALIDATED) >= 8:
+        _VALIDATED.clear()
+    _VALIDATED[id(scenario)] = (scenario,)
+    return True
+
+
+_VALIDATED: dict[int, tuple[Scenario]] = {}
 
 
 def first_step_problem(scenario: Scenario) -> PrimalProblem:

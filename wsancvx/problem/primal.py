@@ -371,6 +371,37 @@ class PrimalProblem:
             set_(self, "delay", _validate_delay(self.delay, n_p, n_a))
         _check_magnitudes(self)
 
+    @classmethod
+    def _trusted(cls, *, delay: DelayRows | None, meta: dict[str, Any],
+                 **fields: Any) -> PrimalProblem:
+        """An instance the library builds itself each control step (problem/construction.py).
+
+        Its constant parts (A, B, x*, the bounds, α, Δ, k_p) come from a validated
+        scenario as float arrays of the right shapes, and its delay rows from formulas
+        that keep coefficients >= 0 and T_th > T_d; re-validating them every step (shape
+        conversions, the overflow bounds of :func:`_check_magnitudes`) costs more than a
+        small step's solve. What changes per step and could be corrupt — x̂ from an
+        estimator, E_res, the delay rows' numbers — is still checked to be finite (and
+        E_res >= 0), and the certificate evaluates every answer from these arrays as
+        always: an instance that overflows certifies nothing. Not for user data: use the
+        constructor, :meth:`from_dict` or :meth:`load`.
+        """
+        problem = cls.__new__(cls)
+        set_ = object.__setattr__
+        for name, value in fields.items():
+            set_(problem, name, value)
+        set_(problem, "delay", delay)
+        set_(problem, "meta", meta)
+        checked = [("x_hat", problem.x_hat), ("E_res", problem.E_res)]
+        if delay is not None:
+            checked += [("delay.coef", delay.coef), ("delay.T_th", delay.T_th)]
+        for name, value in checked:
+            if not np.all(np.isfinite(value)):
+                raise ProblemError(name, "contains non-finite numbers (NaN or infinity)")
+        if np.any(problem.E_res < 0):
+            raise ProblemError("E_res", "residual energy must be >= 0")
+        return problem
+
     # ----------------------------------------------------------------- sizes
     @property
     def n_a(self) -> int:
