@@ -14,6 +14,7 @@ The named choices (see :class:`~wsancvx.scenario.ScenarioConfig`): which POIs ge
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -161,7 +162,7 @@ def build_problem(
         T_d_step = cfg.T_d if T_d is None else float(T_d)
         T_th = delay_threshold(scenario, error, rows, T_d_step)
         delay = DelayRows(coef=coef, T_th=np.full(len(rows), T_th), T_d=T_d_step, poi=rows)
-    fields = {
+    fields: dict[str, Any] = {
         "A": A, "B": B, "x_hat": x_hat, "x_star": scenario.x_star, "alpha": cfg.alpha,
         "dt": cfg.dt, "k_p": cfg.k_p, "u_min": np.full(scenario.n_a, cfg.u_min),
         "u_max": np.full(scenario.n_a, cfg.u_max),
@@ -175,7 +176,7 @@ def build_problem(
 
 
 def _trusted_parts(scenario: Scenario, A: FloatArray, B: FloatArray,
-                   fields: dict[str, object]) -> bool:
+                   fields: dict[str, Any]) -> bool:
     """Whether the constant parts are the scenario's own float arrays (validated when the
     scenario was built) and the per-step arrays have the scenario's sizes; a caller's own
     model (Ã, B̃) or an E_res of another shape goes through the validating constructor."""
