@@ -99,6 +99,8 @@ ARTIFACTS: dict[str, Artifact] = {a.name: a for a in (
     _bench("simulation", "wsancvx", "baselines"),
     _bench("admm", *_CONTRACT, *_LDA, "wsancvx/solvers/admm"),
     _bench("lda_dense", *_CONTRACT, *_LDA),
+    _bench("raw", *_CONTRACT, *_CLARABEL, *_LDA, "wsancvx/solvers/clarabel_direct.py",
+           "wsancvx/solvers/ipopt_.py", "wsancvx/simulation", "wsancvx/estimation"),
     # The full scaling suite (N up to 3000, dense SUMT) takes well over five minutes here.
     Artifact("scaling", "suite", "scaling", _HARNESS, mode="quick"),
     Artifact("paper", "suite", "paper", (*_HARNESS, "comparisons/paper")),

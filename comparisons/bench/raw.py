@@ -1,0 +1,279 @@
+"""A warm ``lda`` step against the raw solver: Clarabel's own solve, without CVXPY.
+
+Run ``python -m comparisons.bench.raw [--quick]``. On the same fresh instances, interleaved
+step by step in one run, it times:
+
+- ``lda``: the whole :meth:`Method.solve` (pre-check, both layers, multiplier recovery,
+  certificate, result), warm-started from its previous step;
+- **Clarabel's own solve**: ``DefaultSolver.solve()`` of the direct cone program of
+  :mod:`wsancvx.solvers.clarabel_direct` on matrices built and loaded beforehand (untimed),
+  in both exact cone forms (power cone, second-order cones), with Clarabel's reported
+  ``solve_time`` beside the wall time; the faster form is the one the ratios use;
+- ``clarabel-direct``: its whole ``solve()`` (scaling, in-place update or rebuild, solve,
+  certificate);
+- ``clarabel``: CVXPY -> Clarabel (DPP re-solve, polish, certificate);
+- ``ipopt``: CasADi -> Ipopt.
+
+Instances: the warm steps (k >= 2) of closed loops, seed 0, of the paper preset (n_a = 30),
+the scaled-N presets (n_a = 300, 3000) and the dense family
+``preset("paper", roi=60, r_x=8, n_a=N, n_p=N, n_s=3N)`` (N = 40, 100, 200), infeasible
+rows relaxed as the loop does. Each timed call gets its own fresh copy of the instance
+(nothing cached from another method). Medians over the warm steps; ratios are of medians.
+The kernel's share of an ``lda`` step is the time spent in its compiled size-class calls
+over the whole ``solve()``. Accuracy: the largest |J_lda - J_ref| / |J_ref| over the steps
+where the reference (``clarabel``, else ``clarabel-direct``) is certified optimal.
+
+Warm-up (compiles, first builds) is paid before timing and reported apart. Markdown goes to
+stdout and, stamped, to ``results/bench_raw.md`` (``.quick.md`` with ``--quick``), the facts
+to the ``.json`` beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from comparisons.bench.timing import WarmUp, median, timed
+from comparisons.report import publish_markdown
+from wsancvx.problem import DelayRows, PrimalProblem
+from wsancvx.problem.construction import relax_infeasible_rows
+from wsancvx.problem.result import SolveResult, Status
+from wsancvx.scenario import ScenarioConfig, build_scenario, preset
+from wsancvx.simulation.noise_free import problem_sequence
+from wsancvx.solvers import available_methods, make_method
+from wsancvx.solvers.clarabel_direct import ClarabelDirectMethod
+from wsancvx.solvers.lda import kernel
+from wsancvx.solvers.structure import scaling
+
+WARMUP = WarmUp()
+#: The issue's targets: Clarabel's own solve / lda at n_a = 30 and at n_a = 3000.
+TARGETS = {30: 5.0, 3000: 12.0}
+ACCURACY = 1e-9
+
+
+@dataclass
+class Family:
+    """One row of the tables: a closed loop's instances."""
+
+    label: str
+    n_a: int
+    problems: list[PrimalProblem]
+
+
+@dataclass
+class Times:
+    """Per-step measurements of one family (seconds, gaps)."""
+
+    lda: list[float] = field(default_factory=list)
+    kernel: list[float] = field(default_factory=list)
+    own: dict[str, list[float]] = field(default_factory=lambda: {"power": [], "soc": []})
+    own_reported: dict[str, list[float]] = field(default_factory=lambda: {"power": [],
+                                                                          "soc": []})
+    direct: list[float] = field(default_factory=list)
+    cvxpy: list[float] = field(default_factory=list)
+    ipopt: list[float] = field(default_factory=list)
+    gaps: list[float] = field(default_factory=list)
+    lda_certified: int = 0
+    own_solved: int = 0
+    direct_certified: int = 0
+    referenced: int = 0
+
+
+class KernelClock:
+    """Time spent in the compiled size-class calls of the lda kernel (a thin wrapper)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._inner: Callable[..., Any] = kernel.run_class
+
+    def __enter__(self) -> KernelClock:
+        inner = self._inner
+
+        def clocked(*args: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return inner(*args)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        kernel.run_class = clocked
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        kernel.run_class = self._inner
+
+
+def fresh(problem: PrimalProblem) -> PrimalProblem:
+    """The same instance as a new object (same arrays, nothing cached)."""
+    delay = problem.delay
+    rows = None if delay is None else DelayRows(coef=delay.coef, T_th=delay.T_th,
+                                                T_d=delay.T_d, poi=delay.poi)
+    return problem.replace(delay=rows)
+
+
+def loop(config: ScenarioConfig, steps: int) -> list[PrimalProblem]:
+    """A closed loop's instances (seed 0, lda in the loop, infeasible rows relaxed)."""
+    scenario = build_scenario(config, 0)
+    return [relax_infeasible_rows(p)[0] for p in problem_sequence(scenario, steps, "lda")]
+
+
+def dense_config(n: int) -> ScenarioConfig:
+    """The dense family at N = n (one connected subsystem)."""
+    return preset("paper", roi=60, r_x=8, n_a=n, n_p=n, n_s=3 * n)
+
+
+def families(quick: bool) -> list[Family]:
+    """The instances of every row."""
+    steps = {30: 8 if quick else 20, 300: 4 if quick else 6, 3000: 4}
+    sizes = [30, 300] if quick else [30, 300, 3000]
+    out = [Family(f"n_a = {n}" + (" (paper)" if n == 30 else f" (scaled-{n})"), n,
+                  loop(preset("paper") if n == 30 else preset(f"scaled-{n}"), steps[n]))
+           for n in sizes]
+    for n in ([40, 100] if quick else [40, 100, 200]):
+        out.append(Family(f"dense N = {n}", n, loop(dense_config(n), 3 if quick else 5)))
+    return out
+
+
+def own_solve(method: ClarabelDirectMethod, problem: PrimalProblem
+              ) -> tuple[float, float, bool]:
+    """Clarabel's solve() on matrices built and loaded beforehand: (wall s, reported s,
+    solved)."""
+    model, _ = method.model(problem)
+    model.load(problem, scaling(problem))
+    solution, wall = timed(model.solve)
+    return wall, float(solution.solve_time), str(solution.status) == "Solved"
+
+
+def measure(family: Family, ipopt_max: int) -> Times:
+    """Every method on every step of one family, interleaved."""
+    lda, cvxpy = make_method("lda"), make_method("clarabel")
+    ipopt = make_method("ipopt") if "ipopt" in available_methods() and \
+        family.n_a <= ipopt_max else None
+    direct = make_method("clarabel-direct")
+    own = {cone: ClarabelDirectMethod(cone=cone) for cone in ("power", "soc")}
+    first = family.problems[0]
+    WARMUP.run(f"{family.label}: first step of every method (builds, compiles)",
+               _first_step, first, lda, cvxpy, ipopt, direct, own)
+    times = Times()
+    previous: SolveResult | None = lda.solve(fresh(first))
+    for problem in family.problems[1:]:
+        with KernelClock() as clock:
+            previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
+        times.lda.append(wall)
+        times.kernel.append(clock.seconds)
+        times.lda_certified += previous.status is Status.OPTIMAL
+        for cone, method in own.items():
+            seconds, reported, solved = own_solve(method, fresh(problem))
+            times.own[cone].append(seconds)
+            times.own_reported[cone].append(reported)
+            times.own_solved += solved and cone == "power"
+        result_direct, wall = timed(direct.solve, fresh(problem))
+        times.direct.append(wall)
+        times.direct_certified += result_direct.status is Status.OPTIMAL
+        reference, wall = timed(cvxpy.solve, fresh(problem))
+        times.cvxpy.append(wall)
+        if ipopt is not None:
+            times.ipopt.append(timed(ipopt.solve, fresh(problem))[1])
+        if reference.status is not Status.OPTIMAL:
+            reference = result_direct
+        if reference.status is Status.OPTIMAL and previous.objective is not None:
+            assert reference.objective is not None
+            times.referenced += 1
+            times.gaps.append(abs(previous.objective - reference.objective)
+                              / max(abs(reference.objective), 1e-300))
+    return times
+
+
+def _first_step(problem: PrimalProblem, *methods: Any) -> None:
+    for method in methods:
+        if isinstance(method, dict):
+            for inner in method.values():
+                own_solve(inner, fresh(problem))
+        elif method is not None:
+            method.solve(fresh(problem))
+
+
+def _ms(values: list[float]) -> float:
+    return 1e3 * median(values)
+
+
+def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
+    """Run every family; return the Markdown and the facts the documentation quotes."""
+    facts: dict[str, str] = {}
+    header = ["# lda against the raw solver: Clarabel's own solve, CVXPY -> Clarabel, Ipopt",
+              "", f"numpy {np.__version__}; {'quick' if args.quick else 'full'} run, one "
+              "interleaved run. Medians over warm steps (k >= 2) of closed loops, seed 0; "
+              "every timed call on its own fresh copy of the instance. lda, clarabel-direct, "
+              "CVXPY -> Clarabel and Ipopt: the whole `solve()` (pre-check and certificate "
+              "included). Clarabel own: `DefaultSolver.solve()` on matrices built and loaded "
+              "beforehand (wall; Clarabel's reported `solve_time` in its own column), the "
+              "faster of the power-cone and second-order-cone forms.", ""]
+    table = ["| instances | steps | lda ms | Clarabel own ms (power / soc) | Clarabel reported "
+             "ms | own / lda | clarabel-direct ms | CVXPY -> Clarabel ms | Ipopt ms | kernel "
+             "share | lda µs per actuator | max gap to reference |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    certification = ["| instances | lda certified | Clarabel own `Solved` (power) | "
+                     "clarabel-direct certified | steps with a certified reference |",
+                     "| --- | --- | --- | --- | --- |"]
+    for family in families(args.quick):
+        t = measure(family, args.ipopt_max)
+        steps = len(t.lda)
+        own_power, own_soc = _ms(t.own["power"]), _ms(t.own["soc"])
+        best = min(own_power, own_soc)
+        best_cone = "power" if own_power <= own_soc else "soc"
+        lda_ms = _ms(t.lda)
+        ratio = best / lda_ms
+        share = statistics.median(k / w for k, w in zip(t.kernel, t.lda, strict=True))
+        gap = max(t.gaps, default=float("nan"))
+        ipopt = f"{_ms(t.ipopt):.2f}" if t.ipopt else "-"
+        table.append(
+            f"| {family.label} | {steps} | {lda_ms:.3f} | {own_power:.3f} / {own_soc:.3f} | "
+            f"{_ms(t.own_reported[best_cone]):.3f} | {ratio:.1f}x | {_ms(t.direct):.2f} | "
+            f"{_ms(t.cvxpy):.2f} | {ipopt} | {100 * share:.0f} % | "
+            f"{1e3 * lda_ms / family.n_a:.1f} | {gap:.1e} |")
+        certification.append(f"| {family.label} | {t.lda_certified}/{steps} | "
+                              f"{t.own_solved}/{steps} | {t.direct_certified}/{steps} | "
+                              f"{t.referenced}/{steps} |")
+        key = family.label.split(" (")[0].replace(" = ", "_").replace(" ", "_")
+        facts.update({f"{key}_lda_ms": f"{lda_ms:.3f}", f"{key}_own_ms": f"{best:.3f}",
+                      f"{key}_ratio": f"{ratio:.1f}x", f"{key}_cvxpy_ms": f"{_ms(t.cvxpy):.2f}",
+                      f"{key}_ipopt_ms": ipopt, f"{key}_kernel_share": f"{100 * share:.0f} %",
+                      f"{key}_gap": f"{gap:.1e}"})
+        target = TARGETS.get(family.n_a) if not family.label.startswith("dense") else None
+        if target is not None:
+            met = ratio >= target and gap <= ACCURACY
+            facts[f"{key}_verdict"] = (f"{ratio:.1f}x (target {target:.0f}x, gap {gap:.1e}): "
+                                       + ("met" if met else "not met"))
+    facts["table"] = "\n".join(table)
+    lines = [*header, "## Per-step time", "", *table, "",
+             "Kernel share: time in the compiled size-class calls of the lda kernel over the "
+             "whole `solve()`; the rest is the pre-check, the warm start, the multiplier "
+             "recovery, the certificate and the result objects. Max gap: the largest "
+             "|J_lda - J_ref| / |J_ref| over the steps with a certified reference "
+             f"(target <= {ACCURACY:.0e}).", "", "## Certification", "", *certification, "",
+             *WARMUP.markdown()]
+    return "\n".join(lines) + "\n", facts
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run the benchmark, print and write the Markdown."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="shorter loops, n_a up to 300, dense N up to 100")
+    parser.add_argument("--ipopt-max", type=int, default=3000,
+                        help="largest n_a at which Ipopt is also timed")
+    parser.add_argument("--out", help="another Markdown path (default: results/bench_raw"
+                        "[.quick].md)")
+    args = parser.parse_args(argv)
+    text, facts = report(args)
+    return publish_markdown(text, "comparisons.bench.raw", args.quick, facts, args.out, argv)
+
+
+if __name__ == "__main__":
+    main()
