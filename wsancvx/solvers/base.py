@@ -169,10 +169,10 @@ class Method:
             if claimed in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE):
                 return Status.ERROR, f"{raw.message}; claimed {claimed} without a point"
             return claimed, raw.message
+        if certificate.is_optimal() and claimed is Status.OPTIMAL:
+            return Status.OPTIMAL, raw.message  # (the summary is formatted only when quoted)
         numbers = certificate.summary()
         if certificate.is_optimal():
-            if claimed is Status.OPTIMAL:
-                return Status.OPTIMAL, raw.message
             return Status.OPTIMAL, f"{raw.message}; claimed {claimed}, but {numbers}"
         if claimed in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE):
             return Status.OPTIMAL_INACCURATE, f"{raw.message}; not certified: {numbers}"
