@@ -102,11 +102,11 @@ class KernelClock:
             finally:
                 self.seconds += time.perf_counter() - start
 
-        kernel.run_class = clocked
+        setattr(kernel, "run_class", clocked)  # noqa: B010 (a module global, typed as a Dispatcher)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        kernel.run_class = self._inner
+        setattr(kernel, "run_class", self._inner)  # noqa: B010
 
 
 def fresh(problem: PrimalProblem) -> PrimalProblem:
@@ -161,7 +161,7 @@ def measure(family: Family, ipopt_max: int) -> Times:
     WARMUP.run(f"{family.label}: first step of every method (builds, compiles)",
                _first_step, first, lda, cvxpy, ipopt, direct, own)
     times = Times()
-    previous: SolveResult | None = lda.solve(fresh(first))
+    previous: SolveResult = lda.solve(fresh(first))
     for problem in family.problems[1:]:
         with KernelClock() as clock:
             previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
