@@ -103,6 +103,8 @@ ARTIFACTS: dict[str, Artifact] = {a.name: a for a in (
     # whole package (scenario builder, instance format, lda, estimator, loop, partition).
     # A full run takes far longer than five minutes; the issue asks for its big sizes.
     _bench("city", "wsancvx"),
+    _bench("raw", *_CONTRACT, *_CLARABEL, *_LDA, "wsancvx/solvers/clarabel_direct.py",
+           "wsancvx/solvers/ipopt_.py", "wsancvx/simulation", "wsancvx/estimation"),
     # The full scaling suite (N up to 3000, dense SUMT) takes well over five minutes here.
     Artifact("scaling", "suite", "scaling", _HARNESS, mode="quick"),
     Artifact("paper", "suite", "paper", (*_HARNESS, "comparisons/paper")),
