@@ -7,6 +7,7 @@ import json
 import pickle
 
 import numpy as np
+from scipy import sparse
 import pytest
 
 from wsancvx.problem import DelayRows, PrimalProblem
@@ -89,6 +90,10 @@ def test_row_groups_follow_the_delay_support() -> None:
                                         rel=1e-7)
 
 
+def _dense(value: object) -> np.ndarray:
+    return value.toarray() if sparse.issparse(value) else np.asarray(value)  # type: ignore[attr-defined]
+
+
 def test_trusted_construction_equals_the_validated_one() -> None:
     from wsancvx.errors import ProblemError
     from wsancvx.problem.construction import build_problem
@@ -99,13 +104,16 @@ def test_trusted_construction_equals_the_validated_one() -> None:
     trusted = build_problem(scenario, x_hat, E_res)
     validated = trusted.replace()  # the validating constructor on the same fields
     for name in ("A", "B", "x_hat", "x_star", "u_min", "u_max", "E_res"):
-        np.testing.assert_array_equal(getattr(trusted, name), getattr(validated, name))
+        np.testing.assert_array_equal(_dense(getattr(trusted, name)),
+                                      _dense(getattr(validated, name)))
         assert getattr(trusted, name).dtype == getattr(validated, name).dtype == np.float64
     for name in ("alpha", "dt", "k_p"):
         assert type(getattr(trusted, name)) is float and \
             getattr(trusted, name) == getattr(validated, name)
+    assert trusted.delay.coef.has_canonical_format
     for name in ("coef", "T_th", "poi"):
-        np.testing.assert_array_equal(getattr(trusted.delay, name), getattr(validated.delay, name))
+        np.testing.assert_array_equal(_dense(getattr(trusted.delay, name)),
+                                      _dense(getattr(validated.delay, name)))
         assert getattr(trusted.delay, name).dtype == getattr(validated.delay, name).dtype
     assert trusted.delay.T_d == validated.delay.T_d
     a = make_method("lda").solve(trusted)

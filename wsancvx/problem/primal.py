@@ -393,11 +393,16 @@ class PrimalProblem:
         set_ = object.__setattr__
         for name, value in fields.items():
             set_(problem, name, value)
+        if delay is not None:
+            # canonical CSR (and finite) as the evaluation code expects; kept when already so
+            coef = _sparse_matrix("delay.coef", delay.coef, None)
+            if coef is not delay.coef:
+                delay = DelayRows(coef=coef, T_th=delay.T_th, T_d=delay.T_d, poi=delay.poi)
         set_(problem, "delay", delay)
         set_(problem, "meta", meta)
         checked = [("x_hat", problem.x_hat), ("E_res", problem.E_res)]
         if delay is not None:
-            checked += [("delay.coef", delay.coef), ("delay.T_th", delay.T_th)]
+            checked += [("delay.T_th", delay.T_th)]
         for name, value in checked:
             if not np.all(np.isfinite(value)):
                 raise ProblemError(name, "contains non-finite numbers (NaN or infinity)")

@@ -110,7 +110,7 @@ class LDAMethod(Method):
         "tol_violation": number(1e-9, "relative violation per subsystem", positive, "> 0"),
         "tol_inner": number(1e-12, "inner layer: largest relative output change", positive,
                             "> 0"),
-        "max_outer": integer(100, "outer iterations per control step", minimum=1),
+        "max_outer": integer(300, "outer iterations per control step", minimum=1),
         "max_inner": integer(300, "inner iterations per outer iteration", minimum=1),
         "rho0": number(1e-2, "initial dual Newton regularisation", positive, "> 0"),
         "warm": flag(True, "warm-start from the previous step"),
