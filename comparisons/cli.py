@@ -23,6 +23,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Options of ``wsancvx compare``."""
     from comparisons.executors import EXECUTORS
     from comparisons.suites import SUITES
+    from wsancvx.cli.common import int_in
 
     parser.description = ("run comparison suites and write results/quick/REPORT.md "
                           "(--quick) or results/full/REPORT.md")
@@ -34,7 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="where cells run (default: serial)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="address of a running Dask scheduler (implies --executor dask)")
-    parser.add_argument("--workers", type=int, metavar="N",
+    parser.add_argument("--workers", type=int_in(1, 1024), metavar="N",
                         help="local worker processes (processes, Dask LocalCluster)")
     parser.add_argument("--results", default="results", metavar="DIR",
                         help="results folder (default: results)")

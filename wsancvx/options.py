@@ -56,12 +56,21 @@ def number(default: float | None, doc: str = "", check: Callable[[float], bool] 
                   nullable or default is None)
 
 
+#: The largest integer option accepted unless an option says otherwise: iteration limits
+#: and counts beyond it are typos, and solver libraries store them in 32-bit fields.
+MAX_INTEGER = 2**31 - 1
+
+
 def integer(default: int | None, doc: str = "", minimum: int | None = None,
-            nullable: bool = False) -> Option:
-    """An integer option, optionally bounded below."""
-    check = None if minimum is None else (lambda value: value >= minimum)
-    return Option(default, (int,), doc, check,
-                  "" if minimum is None else f">= {minimum}", nullable or default is None)
+            nullable: bool = False, maximum: int = MAX_INTEGER) -> Option:
+    """An integer option in ``minimum..maximum``."""
+    lowest = -maximum - 1 if minimum is None else minimum
+
+    def within(value: int) -> bool:
+        return lowest <= value <= maximum
+
+    requirement = (f"<= {maximum}" if minimum is None else f">= {minimum} and <= {maximum}")
+    return Option(default, (int,), doc, within, requirement, nullable or default is None)
 
 
 def flag(default: bool, doc: str = "") -> Option:
@@ -133,6 +142,7 @@ def validate_options(owner: str, declared: Mapping[str, Option],
 
 
 __all__ = [
+    "MAX_INTEGER",
     "Option",
     "check_option",
     "choice",

@@ -20,6 +20,8 @@ from wsancvx.cli.common import (
     EXIT_FAILURE,
     Parser,
     add_scenario_options,
+    error_line,
+    one_line,
     positive_int,
 )
 from wsancvx.errors import WsancvxError
@@ -87,13 +89,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
         return int(args.run(args))
     except WsancvxError as exc:
-        print(f"wsancvx: error: {exc}", file=sys.stderr)
+        sys.stderr.write(error_line(str(exc)))
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("wsancvx: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:  # an input too large for this machine is bad input, not a bug
+        sys.stderr.write(error_line("out of memory: the input is too large for this machine"))
+        return EXIT_BAD_INPUT
     except Exception as exc:  # never a traceback for users
-        print(f"wsancvx: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"wsancvx: internal error: {one_line(f'{type(exc).__name__}: {exc}')}",
+              file=sys.stderr)
         return EXIT_FAILURE
 
 

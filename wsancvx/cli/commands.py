@@ -14,6 +14,7 @@ from wsancvx.cli.common import (
     output_file,
     parse_options,
     scenario_from_args,
+    stdout_to_stderr,
 )
 from wsancvx.errors import ProblemError, WsancvxError
 from wsancvx.fileio import write_atomic
@@ -77,7 +78,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
     except ProblemError as exc:
         raise WsancvxError(f"{path}: {exc}") from None
     method = make_method(args.method, **parse_options(args.option))
-    result = method.solve(problem)
+    with stdout_to_stderr(args.json):  # a solver's own log must not break the JSON
+        result = method.solve(problem)
     if args.json:
         print(json.dumps(result.to_json_dict()))
     else:

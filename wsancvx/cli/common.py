@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import re
 import stat
+import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 from typing import Any
 
@@ -19,11 +23,22 @@ EXIT_FAILURE = 1
 EXIT_BAD_INPUT = 2
 
 
+def one_line(text: str) -> str:
+    """``text`` with its control characters escaped (``\\n``), so that an error message that
+    quotes user input (a file name, a JSON key) stays on one line."""
+    return re.sub(r"[\x00-\x1f\x7f]", lambda match: repr(match.group())[1:-1], text)
+
+
+def error_line(message: str) -> str:
+    """The one line a bad input prints on standard error."""
+    return f"wsancvx: error: {one_line(message)}\n"
+
+
 class Parser(argparse.ArgumentParser):
     """argparse that exits with status 2 and one line (its default), never a traceback."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_BAD_INPUT, f"wsancvx: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, error_line(message))
 
 
 def parse_options(pairs: Sequence[str]) -> dict[str, Any]:
@@ -40,20 +55,64 @@ def parse_options(pairs: Sequence[str]) -> dict[str, Any]:
     return options
 
 
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (seeds)."""
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+#: Upper bounds of the numeric command-line arguments: past them a value is a typo (a run of
+#: 10**20 steps would never end, a 10**5-dpi image would not fit in memory).
+MAX_SEED = 2**32 - 1  # NumPy's legacy seeding limit
+MAX_STEPS = 100_000
+_INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1 (steps, counts)."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def _parse_int(text: str) -> int:
+    if not _INTEGER.fullmatch(text.strip()):
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+    return int(text)
+
+
+def int_in(minimum: int, maximum: int) -> Callable[[str], int]:
+    """argparse type: an integer (ASCII digits) in ``minimum..maximum``."""
+    def parse(text: str) -> int:
+        value = _parse_int(text)
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"must be in {minimum}..{maximum}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(low: float, high: float = math.inf, low_open: bool = False,
+             high_open: bool = False) -> Callable[[str], float]:
+    """argparse type: a finite number in the interval from ``low`` to ``high`` (never NaN
+    or infinity; ``low_open``/``high_open`` exclude the ends)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        below = value <= low if low_open else value < low
+        above = value >= high if high_open else value > high
+        if not math.isfinite(value) or below or above:
+            interval = (f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+                        if math.isfinite(high) else f"{'>' if low_open else '>='} {low:g}")
+            raise argparse.ArgumentTypeError(f"must be a finite number "
+                                             f"{'in ' if math.isfinite(high) else ''}"
+                                             f"{interval}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+#: Seeds (deployment, noise): 0..2**32 - 1.
+non_negative_int = int_in(0, MAX_SEED)
+#: Steps and counts: 1..MAX_STEPS.
+positive_int = int_in(1, MAX_STEPS)
+#: A finite number > 0 (times, ranges).
+positive_float = float_in(0.0, low_open=True)
+#: A finite number >= 0.
+non_negative_float = float_in(0.0)
+#: A probability in [0, 1].
+probability = float_in(0.0, 1.0)
 
 
 def input_file(path: str) -> Path:
@@ -100,6 +159,31 @@ def output_file(path: str, force: bool = False) -> Path:
     return target
 
 
+@contextmanager
+def stdout_to_stderr(active: bool = True) -> Iterator[None]:
+    """Send everything written to standard output, by Python or by a solver library's C
+    code (Ipopt's banner, Clarabel's ``verbose`` log), to standard error while active, so
+    that ``--json`` output stays one parseable object."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no file descriptor 1 (a closed stdout): nothing to protect
+        with redirect_stdout(sys.stderr):
+            yield
+        return
+    try:
+        os.dup2(2, 1)
+        with redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def format_table(rows: list[tuple[str, str]]) -> str:
     width = max(len(key) for key, _ in rows)
     return "\n".join(f"  {key.ljust(width)}  {value}" for key, value in rows)
@@ -130,5 +214,5 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threshold-rule", dest="threshold_rule",
                         choices=("table1", "responsible", "application"))
     parser.add_argument("--delay-rows", dest="delay_rows", choices=("active", "onset", "none"))
-    parser.add_argument("--T-th-app", dest="T_th_app", type=float, metavar="SECONDS",
+    parser.add_argument("--T-th-app", dest="T_th_app", type=positive_float, metavar="SECONDS",
                         help="T_th of --threshold-rule application")

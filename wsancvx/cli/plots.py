@@ -15,9 +15,10 @@ from typing import Any
 from wsancvx.cli.common import (
     EXIT_OK,
     add_scenario_options,
+    float_in,
     input_file,
+    int_in,
     output_file,
-    positive_int,
     scenario_from_args,
 )
 from wsancvx.errors import WsancvxError
@@ -47,12 +48,8 @@ def index_list(text: str) -> list[int]:
     return values
 
 
-def positive_float(text: str) -> float:
-    """argparse type: a number > 0 (dpi)."""
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
+#: Resolution limits: 1000 dpi draws the paper preset's map at 10 000 x 7 000 pixels.
+dpi = float_in(0.0, 1000.0, low_open=True)
 
 
 def configure_scenario(parser: argparse.ArgumentParser) -> None:
@@ -69,7 +66,7 @@ def configure_scenario(parser: argparse.ArgumentParser) -> None:
                         help="failed actuators, e.g. 3,7 (left out of the partition)")
     parser.add_argument("--failed-sensors", type=index_list, default=[], metavar="INDICES",
                         help="failed sensors, e.g. 0,12 (marked, no report link)")
-    parser.add_argument("--dpi", type=positive_float, default=100.0,
+    parser.add_argument("--dpi", type=dpi, default=100.0,
                         help="resolution (default 100: 1000 x 700 pixels at the paper preset)")
 
 
@@ -90,9 +87,9 @@ def configure_run(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace an existing file")
     parser.add_argument("--estimate", action="store_true",
                         help="heatmap of the estimate x(k|k) instead of the true x(k)")
-    parser.add_argument("--dpi", type=positive_float, default=None,
+    parser.add_argument("--dpi", type=dpi, default=None,
                         help="resolution (default 100 for a figure, 80 for an animation)")
-    parser.add_argument("--fps", type=positive_int, default=4,
+    parser.add_argument("--fps", type=int_in(1, 100), default=4,
                         help="animation steps per second (default 4)")
 
 

@@ -12,10 +12,16 @@ from typing import Any
 
 from wsancvx.cli.common import (
     EXIT_OK,
+    MAX_STEPS,
     add_scenario_options,
+    float_in,
+    int_in,
+    non_negative_float,
     non_negative_int,
     output_file,
+    positive_float,
     positive_int,
+    probability,
     scenario_from_args,
 )
 
@@ -70,14 +76,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator", default="fkf", choices=("fkf", "ckf", "true"))
     parser.add_argument("--events", default="parallel",
                         help="parallel | sequential | sequential-late | random | none")
-    parser.add_argument("--p-e", dest="p_e", type=float, default=1.0,
+    parser.add_argument("--p-e", dest="p_e", type=probability, default=1.0,
                         help="event probability of --events random")
     parser.add_argument("--sensor-faults", action="store_true",
                         help="Section VI-B faults: 5 sensors read 0 at k = 2-7, 25, 35")
-    parser.add_argument("--failed-actuators", type=non_negative_int, default=0, metavar="N_F",
+    parser.add_argument("--failed-actuators", type=int_in(0, MAX_STEPS), default=0, metavar="N_F",
                         help="n_f actuators output 0 (Fig. 7(a))")
     parser.add_argument("--fail-from", type=positive_int, default=1, help="first failed step")
-    parser.add_argument("--model-error", type=float, default=0.0, metavar="G_D",
+    parser.add_argument("--model-error", type=non_negative_float, default=0.0, metavar="G_D",
                         help="model-error index g_d of Fig. 7(b)")
     parser.add_argument("--policy", default="relax", choices=("relax", "drop"),
                         help="what to do with unmeetable delay rows")
@@ -85,14 +91,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network", default="none", choices=("default", "none"),
                         help="replay each step's communication on the 802.15.4 network "
                         "(docs/network.md); records gain network_* columns")
-    parser.add_argument("--radio-range", type=float, default=None, metavar="METRES",
+    parser.add_argument("--radio-range", type=positive_float, default=None, metavar="METRES",
                         help="radio range of --network (default 30 m)")
-    parser.add_argument("--loss-rate", type=float, default=None, metavar="P",
+    parser.add_argument("--loss-rate", type=float_in(0.0, 1.0, high_open=True), default=None,
+                        metavar="P",
                         help="per-frame loss probability of --network (default 0)")
     parser.add_argument("--network-mode", default="reliable", choices=("reliable", "deadline"),
                         help="reliable: every round delivered; deadline: inner rounds end "
                         "at --round-deadline")
-    parser.add_argument("--round-deadline", type=float, default=None, metavar="SECONDS")
+    parser.add_argument("--round-deadline", type=positive_float, default=None, metavar="SECONDS")
     parser.add_argument("--network-delay", action="store_true",
                         help="use the measured network time as T_d (matters under "
                         "--threshold-rule application)")

@@ -20,6 +20,10 @@ FORMAT = "wsancvx-pp-v1"
 MAX_DIMENSION = 200_000
 MAX_FILE_BYTES = 1 << 30
 REQUIRED = ("A", "B", "x_hat", "x_star", "alpha", "dt", "k_p", "u_min", "u_max", "E_res")
+#: Every key of a v1 object; any other key is refused (a misspelt ``u_mx`` would otherwise
+#: be ignored silently). Free-form data belongs in ``meta``.
+KNOWN_KEYS = frozenset(("format", *REQUIRED, "delay", "meta"))
+DELAY_KEYS = frozenset(("coef", "T_th", "T_d", "poi"))
 
 
 def to_dict(problem: Any) -> dict[str, Any]:
@@ -125,6 +129,7 @@ def read_fields(data: Any) -> dict[str, Any]:
     for name in REQUIRED:
         if name not in data:
             raise ProblemError(name, "missing")
+    _no_unknown_keys(data, KNOWN_KEYS, "")
     n_p = _declared_length(data, "x_hat")
     n_a = _declared_length(data, "E_res")
     _check_matrix_shape(data["A"], "A", n_p, n_p)
@@ -140,8 +145,17 @@ def read_fields(data: Any) -> dict[str, Any]:
     fields = {name: data[name] for name in REQUIRED}
     fields["delay"] = None if data.get("delay") is None else _delay_fields(data["delay"], n_a)
     meta = data.get("meta", {})
-    fields["meta"] = meta if isinstance(meta, dict) else {}
+    if not isinstance(meta, dict):
+        raise ProblemError("meta", f"expected a JSON object, got {type(meta).__name__}")
+    fields["meta"] = meta
     return fields
+
+
+def _no_unknown_keys(data: dict[str, Any], known: frozenset[str], prefix: str) -> None:
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ProblemError(prefix + unknown[0], f"not a key of {FORMAT} "
+                           f"(its keys: {', '.join(sorted(known))}; free data goes in meta)")
 
 
 def _declared_length(data: dict[str, Any], name: str) -> int:
@@ -175,6 +189,7 @@ def _delay_fields(raw: Any, n_a: int) -> dict[str, Any]:
     for key in ("coef", "T_th", "T_d"):
         if key not in raw:
             raise ProblemError(f"delay.{key}", "missing")
+    _no_unknown_keys(raw, DELAY_KEYS, "delay.")
     if not isinstance(raw["T_th"], list) or len(raw["T_th"]) > MAX_DIMENSION:
         raise ProblemError("delay.T_th", "expected a list of numbers")
     m = len(raw["T_th"])

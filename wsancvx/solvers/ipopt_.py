@@ -62,6 +62,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 }
 
 _YES_NO = ("yes", "no")
+#: The values of Ipopt's ``linear_solver`` option (Ipopt's option reference); which of them
+#: a given Ipopt build links is Ipopt's to report.
+_LINEAR_SOLVERS = ("ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral",
+                   "wsmp", "mumps", "custom")
 #: The Ipopt options wsancvx passes through, declared (Ipopt itself prints its option list
 #: to stdout on a bad value, which would corrupt ``wsancvx solve --json``).
 IPOPT_OPTIONS: dict[str, Option] = {
@@ -79,7 +83,9 @@ IPOPT_OPTIONS: dict[str, Option] = {
                           lambda v: 0 <= v <= 12, "in 0..12"),
     "sb": choice(DEFAULT_OPTIONS["sb"], _YES_NO, "suppress the banner"),
     "print_timing_statistics": choice(DEFAULT_OPTIONS["print_timing_statistics"], _YES_NO),
-    "linear_solver": Option(None, (str,), "linear solver (e.g. mumps)", nullable=True),
+    "linear_solver": Option(None, (str,), "linear solver (e.g. mumps)",
+                            lambda v: v in _LINEAR_SOLVERS, " or ".join(_LINEAR_SOLVERS),
+                            nullable=True),
     "mu_strategy": Option(None, (str,), "barrier update (monotone, adaptive)",
                           lambda v: v in ("monotone", "adaptive"), "monotone or adaptive",
                           nullable=True),

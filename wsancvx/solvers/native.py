@@ -9,15 +9,22 @@ back-ends' settings are tabled here.
 
 from __future__ import annotations
 
+import math
+from functools import partial
 from typing import Any
 
-from wsancvx.options import Option, flag, integer, number, positive
+import numpy as np
+
+from wsancvx.options import Option, flag, integer, non_negative, number, positive
 
 
 def native_clarabel_options(overrides: dict[str, Any]) -> dict[str, Option]:
     """Every Clarabel setting as a declared option: its type from Clarabel's defaults; the
     default is ``overrides``' value where given, else ``None`` (not passed: Clarabel's own
-    default applies). Numbers must be >= 0 (none of Clarabel's is negative)."""
+    default applies). Numbers must be finite and >= 0 (none of Clarabel's is negative;
+    infinity only where Clarabel's default is infinite, ``time_limit``), integers must fit
+    Clarabel's unsigned 32-bit fields, and strings must be values Clarabel accepts (asked of
+    Clarabel itself, so a misspelt ``direct_solve_method`` is refused before any solve)."""
     import clarabel
 
     defaults = clarabel.DefaultSettings()
@@ -27,14 +34,43 @@ def native_clarabel_options(overrides: dict[str, Any]) -> dict[str, Option]:
         if key.startswith("_") or callable(value) or isinstance(value, list):
             continue
         default = overrides.get(key)
-        if isinstance(value, bool | str):
-            declared[key] = Option(default, (type(value),), "Clarabel setting", nullable=True)
+        if isinstance(value, bool):
+            declared[key] = Option(default, (bool,), "Clarabel setting", nullable=True)
+        elif isinstance(value, str):
+            declared[key] = Option(default, (str,), "Clarabel setting",
+                                   partial(_clarabel_accepts, key),
+                                   "a value Clarabel accepts", nullable=True)
         elif isinstance(value, int):
-            declared[key] = integer(default, "Clarabel setting", minimum=0, nullable=True)
-        else:  # time_limit defaults to inf, so infinity is allowed; NaN never
+            declared[key] = integer(default, "Clarabel setting", minimum=0, nullable=True,
+                                    maximum=_U32_MAX)
+        elif math.isinf(value):
             declared[key] = Option(default, (float,), "Clarabel setting", lambda v: v >= 0,
                                    "a number >= 0 (not NaN)", nullable=True)
+        else:
+            declared[key] = number(default, "Clarabel setting", non_negative,
+                                   "a finite number >= 0", nullable=True)
     return declared
+
+
+_U32_MAX = 2**32 - 1
+
+
+def _clarabel_accepts(key: str, value: str) -> bool:
+    """Whether Clarabel accepts ``value`` for its string setting ``key``: Clarabel checks its
+    settings when a solver is built, so a one-variable solver is built with it."""
+    import clarabel
+    from scipy import sparse
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    setattr(settings, key, value)
+    one = sparse.csc_matrix(np.ones((1, 1)))
+    try:
+        clarabel.DefaultSolver(sparse.csc_matrix((1, 1)), np.ones(1), one, np.ones(1),
+                               [clarabel.NonnegativeConeT(1)], settings)
+    except Exception:  # Clarabel raises a bare Exception("Bad settings: ...")
+        return False
+    return True
 
 
 def _tolerance(default: float | None) -> Option:
