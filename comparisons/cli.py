@@ -62,6 +62,24 @@ def _check_requirements(executor: str, scheduler: str | None) -> None:
                            f"pip install 'wsancvx[{extras}]'")
 
 
+def _results_folder(path: str) -> Path:
+    """``--results``: an existing folder, or a path whose nearest existing parent is a
+    writable folder (checked before any cell runs)."""
+    import os
+
+    from wsancvx.errors import WsancvxError
+
+    root = Path(path)
+    if not path:
+        raise WsancvxError("--results: the path is empty")
+    existing = next(p for p in (root, *root.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise WsancvxError(f"--results {path}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise WsancvxError(f"--results {path}: {existing} is not writable")
+    return root
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the requested suites and write the report."""
     from comparisons.executors import run_cells
@@ -74,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         raise WsancvxError("--workers must be >= 1")
     _check_requirements(args.executor, args.scheduler)
     names = list(SUITES) if args.suite == "all" else [args.suite]
-    root = Path(args.results)
+    root = _results_folder(args.results)
     folder = mode_folder(root, args.quick)
     store = ResultStore(root)
     missing: list[str] = []

@@ -42,12 +42,15 @@ class Parser(argparse.ArgumentParser):
 
 
 def parse_options(pairs: Sequence[str]) -> dict[str, Any]:
-    """``key=value`` pairs; values are read as JSON when they parse, else kept as strings."""
+    """``key=value`` pairs; values are read as JSON when they parse, else kept as strings.
+    A key given twice is refused (the last one would otherwise win silently)."""
     options: dict[str, Any] = {}
     for pair in pairs:
         key, sep, raw = pair.partition("=")
         if not sep or not key:
             raise WsancvxError(f"option {pair!r}: expected key=value")
+        if key in options:
+            raise WsancvxError(f"option {key!r}: given twice")
         try:
             options[key] = json.loads(raw)
         except json.JSONDecodeError:
@@ -117,6 +120,8 @@ probability = float_in(0.0, 1.0)
 
 def input_file(path: str) -> Path:
     """A readable regular file, or :class:`WsancvxError` saying what it is instead."""
+    if not path:
+        raise WsancvxError("input path is empty")
     resolved = Path(path)
     if not resolved.exists():
         raise WsancvxError(f"{path}: no such file")

@@ -48,8 +48,9 @@ def index_list(text: str) -> list[int]:
     return values
 
 
-#: Resolution limits: 1000 dpi draws the paper preset's map at 10 000 x 7 000 pixels.
-dpi = float_in(0.0, 1000.0, low_open=True)
+#: Resolution limits: 1000 dpi draws the paper preset's map at 10 000 x 7 000 pixels;
+#: below 10 dpi the fonts cannot be rasterised.
+dpi = float_in(10.0, 1000.0)
 
 
 def configure_scenario(parser: argparse.ArgumentParser) -> None:

@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
         network_deadline_s=args.round_deadline,
         network_T_d=args.network_delay,
     )
+    _check_faults(config, scenario)
     try:
         result = simulate(scenario, config, progress=not (args.no_progress or args.json))
     except SimulationStopped as stopped:  # keep the records up to the failed step
@@ -158,6 +159,17 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         print(f"  records written to {args.out}")
     return EXIT_OK
+
+
+def _check_faults(config: Any, scenario: Any) -> None:
+    """Refuse more failed actuators than the scenario has before step 1, naming the option."""
+    from wsancvx.errors import ConfigError, WsancvxError
+
+    if config.actuator_faults is not None:
+        try:
+            config.actuator_faults.failed(scenario)
+        except ConfigError as exc:
+            raise WsancvxError(f"--failed-actuators: {exc}") from None
 
 
 def _show(value: Any) -> str:

@@ -169,6 +169,11 @@ def _check_choice(option: str, value: str, allowed: tuple[str, ...]) -> None:
 PRESET_NAMES = ("paper", "random-events", "scaled-N")
 
 
+#: The largest N of ``scaled-N`` (N = 3000 takes about a minute to build; far larger N is a
+#: typo that would exhaust memory rather than a scenario).
+MAX_SCALED_N = 100_000
+
+
 def preset(name: str, **overrides: object) -> ScenarioConfig:
     """Return a named configuration.
 
@@ -186,10 +191,10 @@ def preset(name: str, **overrides: object) -> ScenarioConfig:
         base = {}
     elif name == "random-events":
         base = {"n_a": 100, "n_s": 100, "n_p": 100}
-    elif (match := re.fullmatch(r"scaled-(\d+)", name)) is not None:
+    elif (match := re.fullmatch(r"scaled-([0-9]{1,9})", name)) is not None:
         n = int(match.group(1))
-        if n < 1:
-            raise ConfigError("preset", "scaled-N needs N >= 1")
+        if not 1 <= n <= MAX_SCALED_N:
+            raise ConfigError("preset", f"scaled-N needs 1 <= N <= {MAX_SCALED_N}, got {n}")
         ratio = n / 30.0
         base = {"n_a": n, "n_p": n, "n_s": max(1, round(100 * ratio)),
                 "roi": 150.0 * float(np.sqrt(ratio))}

@@ -43,6 +43,11 @@ def native_clarabel_options(overrides: dict[str, Any]) -> dict[str, Option]:
         elif isinstance(value, int):
             declared[key] = integer(default, "Clarabel setting", minimum=0, nullable=True,
                                     maximum=_U32_MAX)
+        elif key in _CLARABEL_FRACTIONS:
+            high_open = _CLARABEL_FRACTIONS[key]
+            declared[key] = number(default, "Clarabel setting (a step fraction)",
+                                   partial(_fraction, high_open=high_open),
+                                   "in (0, 1)" if high_open else "in (0, 1]", nullable=True)
         elif math.isinf(value):
             declared[key] = Option(default, (float,), "Clarabel setting", lambda v: v >= 0,
                                    "a number >= 0 (not NaN)", nullable=True)
@@ -53,6 +58,15 @@ def native_clarabel_options(overrides: dict[str, Any]) -> dict[str, Option]:
 
 
 _U32_MAX = 2**32 - 1
+#: Clarabel's step-length settings, fractions of a step: outside (0, 1) the line search
+#: never ends (``linesearch_backtrack_step = 1.5`` hangs inside Clarabel). The value says
+#: whether 1 itself is excluded.
+_CLARABEL_FRACTIONS = {"linesearch_backtrack_step": True, "max_step_fraction": False,
+                       "min_switch_step_length": False, "min_terminate_step_length": True}
+
+
+def _fraction(value: float, high_open: bool) -> bool:
+    return 0 < value < 1 or (value == 1 and not high_open)
 
 
 def _clarabel_accepts(key: str, value: str) -> bool:
