@@ -19,7 +19,7 @@ import os
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Any
 
 from comparisons.store import Cell, ResultStore, Row, run_cell, run_cell_stamped, stamp_warmup
@@ -140,9 +140,39 @@ def exit_with_parent(parent: int, interval_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+def _exit_without_finalization() -> None:
+    """atexit handler of a local Dask worker process: flush and leave at once."""
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        with suppress(Exception):
+            stream.flush()
+    os._exit(0)
+
+
+def install_fast_exit() -> None:
+    """Make this local Dask worker's process skip the interpreter's finalization at exit.
+
+    Why: a closed worker has nothing left to do (its results are already saved, by the
+    submitting process), but finalizing a heap that holds CVXPY, Numba and SciPy takes
+    about 3 s on a loaded machine, longer than the nanny's grace of 4 s; the nanny then
+    kills the process ("Worker process still alive after 4.0 seconds, killing"), and
+    objects finalized while their modules are torn down can print "Exception ignored in"
+    tracebacks on the shared standard error: the shutdown noise of ``compare --executor
+    dask``. Run (``client.run``) only on the LocalCluster that :func:`dask_client` starts,
+    never on a user's scheduler.
+    """
+    import atexit
+
+    atexit.register(_exit_without_finalization)  # last registered, so it runs first
+
+
 @contextmanager
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
-    """A client to ``scheduler``, or to a LocalCluster started (and stopped) here."""
+    """A client to ``scheduler``, or to a LocalCluster started (and stopped) here.
+
+    The client is closed before the cluster (nested context managers), and the local
+    workers exit without the interpreter's finalization (:func:`install_fast_exit`)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -151,6 +181,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         return
     with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                       processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
+        client.run(install_fast_exit)
         yield client
 
 

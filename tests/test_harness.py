@@ -630,3 +630,61 @@ def test_pool_workers_die_with_their_parent(tmp_path: Path) -> None:
     while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
         time.sleep(0.1)
     assert not any(_alive(pid) for pid in workers)
+
+
+# ------------------------------------------------------------------ Dask shutdown
+def test_fast_exit_skips_the_interpreter_finalization() -> None:
+    script = textwrap.dedent('''
+        import sys
+        from comparisons.executors import install_fast_exit
+
+        class Finalized:
+            def __del__(self):
+                sys.stdout.write("finalized\\n")
+
+        keep = Finalized()  # a module global: finalized only at interpreter teardown
+        install_fast_exit()
+        print("done")
+    ''')
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    result = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "done\n"  # flushed, and no finalizer ran
+
+
+HEAVY_HELPER = textwrap.dedent('''
+    def solve(i):
+        # The heavy imports of a real cell (CVXPY, Numba, SciPy) are what made a worker's
+        # interpreter finalization outlast the nanny's grace.
+        from wsancvx.problem import PrimalProblem
+        from wsancvx.solvers import make_method
+
+        problem = PrimalProblem(A=[[1.0]], B=[[1.0]], x_hat=[1.0 + i], x_star=[0.0],
+                                alpha=1.0, dt=1.0, k_p=0.1, u_min=[0.0], u_max=[5.0],
+                                E_res=[100.0])
+        return [{"i": i, "objective": make_method("clarabel").solve(problem).objective}]
+''')
+
+
+def test_dask_compare_shuts_down_quietly(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    (tmp_path / "heavy_helper.py").write_text(HEAVY_HELPER)
+    script = textwrap.dedent(f'''
+        from comparisons.executors import run_cells
+        from comparisons.store import Cell, ResultStore
+
+        if __name__ == "__main__":
+            cells = [Cell("demo", "heavy_helper:solve", {{"i": i}}) for i in range(4)]
+            rows = run_cells(cells, ResultStore({str(tmp_path / "results")!r}),
+                             executor="dask", workers=2, progress=False)
+            print(len(rows))
+    ''')
+    (tmp_path / "main_script.py").write_text(script)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)])}
+    result = subprocess.run([sys.executable, str(tmp_path / "main_script.py")], env=env,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "4"
+    for noise in ("Traceback", "Exception ignored", "still alive"):
+        assert noise not in result.stderr, result.stderr
