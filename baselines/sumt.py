@@ -271,6 +271,8 @@ class SUMTMethod(Method):
         """
         p = barrier.params(r)
         free = barrier.free
+        if not np.any(free):  # every output fixed (u_min = u_max): nothing to refine
+            return u, 0
         _, grad, hess = functions.newton(u, p)
         norm = float(np.max(np.abs(np.asarray(grad).ravel()[free])))
         for step in range(max_steps):

@@ -143,7 +143,8 @@ class CasadiPP:
         residual = c + ca.mtimes(_dm(sparse.csc_matrix(problem.B)), g * self.u)
         self.objective = ca.sumsqr(residual) + ca.sumsqr(e * self.u)
         if slots.nnz:
-            u_slot = self.u[slots.cols.tolist()]
+            # vec(): indexing a 1 x 1 symbol (n_a = 1) with a list gives a row, not a column
+            u_slot = ca.vec(self.u[slots.cols.tolist()])
             # if_else masks 0/0 (q = 0 at u = 0) in values and derivatives alike.
             terms = ca.if_else(q > 0, q / u_slot**2, 0)
             gather = sparse.csc_matrix(

@@ -118,7 +118,9 @@ QP_SOLVER_OPTIONS: dict[str, dict[str, Option]] = {
 def native_qp_options(solver: str, overrides: dict[str, Any]) -> dict[str, Option]:
     """The declared settings of one qpsolvers back-end, defaults from ``overrides``."""
     if solver == "clarabel":
-        return native_clarabel_options(overrides)
+        declared = native_clarabel_options(overrides)
+        del declared["verbose"]  # qpsolvers passes its own verbose=False
+        return declared
     declared = dict(QP_SOLVER_OPTIONS.get(solver, {}))
     for key, value in overrides.items():
         if key in declared:
