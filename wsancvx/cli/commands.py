@@ -14,6 +14,7 @@ from wsancvx.cli.common import (
     output_file,
     parse_options,
     scenario_from_args,
+    stdout_to_stderr,
 )
 from wsancvx.errors import ProblemError, WsancvxError
 
@@ -83,7 +84,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
         method = (make_method(args.method, **options)
                   if executor is None and args.chunks is None else
                   PartitionedMethod(args.method, executor, args.chunks, **options))
-        result = method.solve(problem)
+        with stdout_to_stderr(args.json):  # a solver's own log must not break the JSON
+            result = method.solve(problem)
     finally:
         if executor is not None:
             executor.close()
