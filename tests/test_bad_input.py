@@ -275,8 +275,8 @@ _ZERO_OPTIMUM = ("J* = 0 exactly: the certificate's gap bound is relative to |J|
 _LDA_PAPER = ("lda-paper stops on the paper's printed ε-tests (ε = 0.01) and is not certified "
               "to 1e-6")
 KNOWN_MISSES: dict[tuple[str, str], str] = {
-    **{("x_hat-at-target", m): _ZERO_OPTIMUM for m in ("ipopt", "qp-clarabel", "piqp",
-                                                       "sumt")},
+    **{("x_hat-at-target", m): _ZERO_OPTIMUM
+       for m in ("ipopt", "qp-clarabel", "piqp", "clarabel-direct", "sumt")},
     **{(edge, "lda-paper"): _LDA_PAPER for edge in VALID_EDGES
        if edge != "u_min-equals-u_max"},
     **{(edge, "admm"): "admm reaches max_iter = 5000 on the base 2-POI instance (gap 0.46)"
