@@ -10,7 +10,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: demo test lint typecheck bench numbers compare clean
+.PHONY: demo test lint docs typecheck bench numbers compare clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -33,6 +33,11 @@ lint: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
+# The documentation site -> site/ (MkDocs Material + mkdocstrings; mkdocs.yml). --strict: a
+# broken link, reference or docstring fails. The notebooks are executed in quick mode.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 # Every benchmark, full mode -> results/bench_*.md and .json (quick runs, `--quick`, write
 # results/bench_*.quick.md instead, so they never overwrite a full run). The docs do not read
 # results/: they quote the snapshot docs/generated/, which `make numbers` refreshes.
@@ -51,4 +56,4 @@ numbers: $(STAMP)
 	$(BIN)/python -m comparisons.publish --regenerate $(ONLY) $(if $(STALE),--stale,)
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build site *.egg-info

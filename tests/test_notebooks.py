@@ -1,4 +1,5 @@
-"""Every notebook executes in quick mode (nbclient), committed without outputs."""
+"""Every notebook executes in quick mode (nbclient), committed without outputs, writes only
+into its own output folder, and shows the figures and tables it promises as outputs."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+ROOT = Path(__file__).parent.parent
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 
 def test_there_is_a_notebook_per_figure_group():
@@ -27,11 +29,27 @@ def test_committed_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes_in_quick_mode(path, tmp_path, monkeypatch):
+def test_promises_figures_and_links_none(path):
+    notebook = nbformat.read(path, as_version=4)
+    assert notebook.metadata["wsancvx"]["figures"]
+    sources = "\n".join(cell.source for cell in notebook.cells)
+    assert "results/" not in sources and ".png)" not in sources
+
+
+def _outputs(notebook, kind: str) -> list[str]:
+    return [o["data"][kind] for c in notebook.cells if c.cell_type == "code"
+            for o in c.outputs if kind in o.get("data", {})]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_executes_and_embeds_what_it_promises(path, tmp_path, monkeypatch):
     if path.stem.startswith("fig8"):
         pytest.importorskip("comparisons.suites.scaling")
+    output = tmp_path / "output"
     monkeypatch.setenv("WSANCVX_QUICK", "1")
-    monkeypatch.setenv("WSANCVX_RESULTS", str(tmp_path))
+    monkeypatch.setenv("WSANCVX_OUTPUT", str(output))
+    before = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "notebooks").rglob("*")
+                    if "__pycache__" not in p.parts)
     notebook = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(path.parent)}})
@@ -39,4 +57,17 @@ def test_notebook_executes_in_quick_mode(path, tmp_path, monkeypatch):
     errors = [o for c in notebook.cells if c.cell_type == "code" for o in c.outputs
               if o.output_type == "error"]
     assert not errors
-    assert any(tmp_path.rglob("*.png"))
+    figures = notebook.metadata["wsancvx"]["figures"]
+    for figure in figures:
+        assert (output / figure).is_file(), figure
+    # Each promised figure is an embedded PNG output, not a link to a file.
+    images = _outputs(notebook, "image/png")
+    assert len(images) == len(figures)
+    assert all(len(image) > 1000 for image in images)
+    # And the tables of the report come with them, as Markdown outputs.
+    tables = [text for text in _outputs(notebook, "text/markdown") if "| --- |" in text]
+    assert tables
+    # Nothing was written beside the notebooks (the output folder was given).
+    after = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "notebooks").rglob("*")
+                   if "__pycache__" not in p.parts)
+    assert after == before

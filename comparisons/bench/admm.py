@@ -27,6 +27,7 @@ import time
 from typing import Any
 
 from comparisons.report import publish_markdown
+from wsancvx.cli.common import plain
 from wsancvx.problem import DelayRows, PrimalProblem
 from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
 from wsancvx.problem.result import SolveResult
@@ -155,7 +156,7 @@ def _table(rows: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and publish ``results/bench_admm.md`` (stamped, with its facts)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=plain(__doc__))
     parser.add_argument("--quick", action="store_true",
                         help="seeds 0-1, a 10-step loop, dense N = 40 and 100 only")
     parser.add_argument("--out", default=None, help="another Markdown path to write")

@@ -33,6 +33,7 @@ import numpy as np
 
 from comparisons.bench.timing import WarmUp, timed
 from comparisons.report import publish_markdown
+from wsancvx.cli.common import plain
 from wsancvx.problem import DelayRows, PrimalProblem
 from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
 from wsancvx.problem.result import SolveResult
@@ -364,7 +365,7 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
 
 def main(argv: list[str] | None = None) -> str:
     """Run the benchmark, print and write the Markdown."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=plain(__doc__))
     parser.add_argument("--quick", action="store_true",
                         help="12-step loops, sizes up to 300, fewer seeds")
     parser.add_argument("--clarabel-max", type=int, default=3000,

@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from wsancvx.cli.common import plain
 from wsancvx.problem import PrimalProblem
 from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
 from wsancvx.problem.result import SolveResult
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> str:
     """Print the table and publish it (``results/bench_lda_dense.md``, stamped)."""
     from comparisons.report import publish_markdown
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=plain(__doc__))
     parser.add_argument("--sizes", type=int, nargs="+", default=[40, 100, 200])
     parser.add_argument("--repeats", type=int, default=5, help="timed solves per size")
     parser.add_argument("--quick", action="store_true", help="sizes 40 and 100, 2 repeats")

@@ -30,6 +30,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from wsancvx.cli.common import plain
+
 #: The worker, run in each checkout with that checkout first on sys.path. Commands, one per
 #: line: "begin NAME" (a new method for a workload), "step NAME K" (solve its step K, warm
 #: from the previous step if the workload is warm), "quit"; one JSON line answers each.
@@ -141,7 +143,7 @@ def _agreement(a: list[Any], b: list[Any]) -> str:
 
 def main(argv: list[str] | None = None) -> str:
     """Run the interleaved comparison and print the Markdown table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=plain(__doc__))
     parser.add_argument("--baseline", required=True, type=Path,
                         help="root of the checkout to compare against")
     parser.add_argument("--blocks", type=int, default=10,

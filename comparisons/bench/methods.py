@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", type=lambda s: s.split(";") if ";" in s else s.split(" "),
                         help="entries separated by spaces or ';' (see the module docstring)")
     parser.add_argument("--repeats", type=int)
-    parser.add_argument("--output", type=Path,
+    parser.add_argument("--out", type=Path,
                         help="another Markdown path (default: results/bench_methods[.quick].md)")
     args = parser.parse_args(argv)
     sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
@@ -335,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     fitted = slopes(rows)
     report = markdown(rows, fitted, repeats, warmup)
     publish_markdown(report, "comparisons.bench.methods", args.quick, facts(rows, fitted),
-                     args.output, argv)
+                     args.out, argv)
     return 0
 
 

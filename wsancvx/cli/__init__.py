@@ -20,6 +20,7 @@ from wsancvx.cli.common import (
     EXIT_FAILURE,
     Parser,
     add_scenario_options,
+    plain,
     positive_int,
 )
 from wsancvx.errors import WsancvxError
@@ -28,7 +29,9 @@ from wsancvx.plugins import plugins
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every sub-command."""
-    parser = Parser(prog="wsancvx", description=__doc__.splitlines()[0])
+    parser = Parser(prog="wsancvx", description=(
+        "Coordinate the sensors and actuators of a wireless sensor and actuator network: "
+        "solve PP, run the closed loop, draw the network and compare methods."))
     parser.add_argument("--version", action="version", version=f"wsancvx {wsancvx.__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
@@ -49,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(export)
     export.add_argument("--step", type=positive_int, default=1,
                         help="control step k >= 1 (default 1)")
-    export.add_argument("-o", "--output", required=True, help="file to write (atomically)")
+    export.add_argument("-o", "--out", dest="output", required=True,
+                        help="file to write (atomically)")
     export.add_argument("--force", action="store_true", help="replace an existing file")
     export.set_defaults(run=commands.cmd_export)
 
@@ -64,8 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, entry in plugins("wsancvx.commands").items():
         configure, run = entry.load()
-        summary = (run.__doc__ or "").strip().splitlines()
-        sub = subparsers.add_parser(name, help=summary[0] if summary else None)
+        summary = plain(run.__doc__ or "")
+        sub = subparsers.add_parser(name, help=summary[:1].lower() + summary[1:].rstrip(".")
+                                    if summary else None)
         configure(sub)
         sub.set_defaults(run=run)
     return parser

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Sequence
@@ -19,8 +20,24 @@ EXIT_FAILURE = 1
 EXIT_BAD_INPUT = 2
 
 
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain(text: str) -> str:
+    """The first paragraph of a docstring as plain text for ``--help``: reStructuredText
+    roles (``:func:`x```) and literals (````x````) lose their markup, lines are joined."""
+    paragraph = text.strip().split("\n\n")[0]
+    paragraph = _LITERAL.sub(r"\1", _ROLE.sub(r"\1", paragraph))
+    return " ".join(paragraph.split())
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse that exits with status 2 and one line (its default), never a traceback."""
+    """argparse that exits with status 2 and one line (its default), never a traceback, and
+    prints its help as plain text (see :func:`plain`)."""
+
+    def format_help(self) -> str:
+        return _LITERAL.sub(r"\1", _ROLE.sub(r"\1", super().format_help()))
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(EXIT_BAD_INPUT, f"wsancvx: error: {message}\n")

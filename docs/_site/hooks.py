@@ -1,0 +1,249 @@
+"""MkDocs hooks of the documentation site (``mkdocs.yml`` names this file).
+
+The site is built from the repository as it is, so that no page can drift from the code:
+
+- ``cli.md`` is written from the ``wsancvx`` argument parser itself (every sub-command's
+  ``--help``);
+- ``api/*.md`` list every name of ``wsancvx.__all__`` and of the main subpackages'
+  ``__all__`` for mkdocstrings, which renders them from the docstrings;
+- ``reproduction.md`` is ``REPRODUCTION.md`` with its links re-rooted to the site;
+- ``notebooks/*.md`` are the notebooks, executed in quick mode and converted with their
+  outputs (figures embedded);
+- the generated reports (``docs/generated/*.md``, the stamped snapshot) are pages as they
+  are; a figure they link under ``results/`` is copied into the site when a run has drawn
+  it, else replaced by a note naming the command that draws it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from mkdocs.structure.files import File, Files
+
+ROOT = Path(__file__).resolve().parents[2]
+LOG = logging.getLogger("mkdocs.hooks.wsancvx")
+
+#: The main subpackages that get an API page of their own, with a one-line title.
+SUBPACKAGES = {
+    "wsancvx.scenario": "Scenario: Table I, deployment, coupling, topology",
+    "wsancvx.estimation": "Estimation: federated Kalman filter",
+    "wsancvx.problem": "Problem: PP, the certificate, results",
+    "wsancvx.solvers": "Solvers: the method contract and registry",
+    "wsancvx.simulation": "Simulation: the closed loop",
+    "wsancvx.network": "Network: the IEEE 802.15.4 time model",
+    "wsancvx.plots": "Plots: the network map and the closed-loop views",
+}
+
+#: Links of a report to a figure the command drew under ``results/``.
+RESULTS_IMAGE = re.compile(r"!\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
+#: A link of a notebook's report to a table in its output folder, which the site does not
+#: carry (the tables are shown in the page itself).
+LOCAL_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?!https?:|#)[^)\s]+\.(?:md|csv|pdf|json)\)")
+RESULTS_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
+
+
+# --- the command-line reference -------------------------------------------------------------
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def _help_text(parser: argparse.ArgumentParser) -> str:
+    # A fixed width, so that the page does not depend on the terminal that built it.
+    os.environ["COLUMNS"] = "100"
+    return parser.format_help().rstrip()
+
+
+def cli_reference() -> str:
+    """The CLI reference page: ``wsancvx --help`` and every sub-command's ``--help``."""
+    from wsancvx.cli import build_parser
+
+    parser = build_parser()
+    parts = [
+        "# Command-line reference",
+        "",
+        "Written at build time from the `wsancvx` argument parser itself, so it is the help "
+        "the installed command prints. The contract behind it (exit statuses, outputs, "
+        "options, `solve --json`) is in [the instance format and the command line]"
+        "(formats.md).",
+        "",
+        "## `wsancvx`",
+        "",
+        "```text",
+        _help_text(parser),
+        "```",
+    ]
+    for name, sub in _subparsers(parser).items():
+        parts += ["", f"## `wsancvx {name}`", "", "```text", _help_text(sub), "```"]
+    return "\n".join(parts) + "\n"
+
+
+# --- the API reference ----------------------------------------------------------------------
+
+def top_level_exports() -> dict[str, list[str]]:
+    """``wsancvx.__all__`` (less ``__version__``), grouped by the module that defines it."""
+    import wsancvx
+
+    groups: dict[str, list[str]] = {}
+    for name in wsancvx.__all__:
+        if name.startswith("__"):
+            continue
+        groups.setdefault(wsancvx._EXPORTS[name], []).append(name)
+    return groups
+
+
+def _documented_on(module: str) -> str | None:
+    """The subpackage page that renders the names of ``module``, if one does."""
+    return module if module in SUBPACKAGES else None
+
+
+def api_index() -> str:
+    """The page of the top-level package: every name ``import wsancvx`` exports, linked to
+    the subpackage page that renders it, or rendered here (errors, PP(k) construction)."""
+    groups = top_level_exports()
+    parts = [
+        "# `wsancvx`: the public API",
+        "",
+        "Every name of `wsancvx.__all__`, importable from the top-level package "
+        "(`from wsancvx import solve`) and rendered from its docstring, on this page or on "
+        "the page of the subpackage that defines it.",
+        "",
+        "| name | defined in |",
+        "| --- | --- |",
+    ]
+    for module, names in groups.items():
+        for name in names:
+            parts.append(f"| [`{name}`][{module}.{name}] | `{module}` |")
+    parts += ["", "The main subpackages:", ""]
+    parts += [f"- [`{mod}`]({_api_file(mod)}): {title}" for mod, title in SUBPACKAGES.items()]
+    for module, names in groups.items():
+        if _documented_on(module):
+            continue
+        parts += ["", f"## `{module}`", ""]
+        for name in names:
+            parts += [f"::: {module}.{name}", "    options:", "      heading_level: 3", ""]
+    return "\n".join(parts) + "\n"
+
+
+def _api_file(module: str) -> str:
+    return module.split(".", 1)[1] + ".md"
+
+
+def api_page(module: str) -> str:
+    """The page of one subpackage: every name of its ``__all__``."""
+    names = list(importlib.import_module(module).__all__)
+    parts = [f"# `{module}`", "", SUBPACKAGES[module] + ".", "", f"::: {module}",
+             "    options:", "      members: false", "      show_root_heading: false", ""]
+    for name in names:
+        parts += [f"::: {module}.{name}", "    options:", "      heading_level: 2", ""]
+    return "\n".join(parts) + "\n"
+
+
+# --- REPRODUCTION.md and the generated reports ------------------------------------------------
+
+def reproduction_page() -> str:
+    """``REPRODUCTION.md`` with its repository-relative links re-rooted to the site."""
+    text = (ROOT / "REPRODUCTION.md").read_text()
+    return re.sub(r"\]\(docs/", "](", text)
+
+
+def _results_figures() -> list[str]:
+    """Every figure under ``results/`` that a generated report links."""
+    found: list[str] = []
+    for page in sorted((ROOT / "docs" / "generated").glob("*.md")):
+        found += [m[2] for m in RESULTS_IMAGE.finditer(page.read_text())]
+        found += [m[2] for m in RESULTS_LINK.finditer(page.read_text())]
+    return sorted(set(found))
+
+
+def rewrite_results_links(markdown: str, present: set[str], depth: int) -> str:
+    """Point a report's ``results/`` figures at their copies in the site, or say how to draw
+    the ones no run has drawn here (a fresh clone has no ``results/``)."""
+    up = "../" * depth
+
+    def image(match: re.Match[str]) -> str:
+        alt, path = match[1], match[2]
+        if path in present:
+            return f"![{alt}]({up}{path})"
+        return (f"*{alt or 'Figure'}: drawn under `{path}` by the command of this report "
+                f"(not drawn on the machine that built this site).*")
+
+    def link(match: re.Match[str]) -> str:
+        text, path = match[1], match[2]
+        return f"[{text}]({up}{path})" if path in present else f"{text} (`{path}`)"
+
+    return RESULTS_LINK.sub(link, RESULTS_IMAGE.sub(image, markdown))
+
+
+# --- notebooks --------------------------------------------------------------------------------
+
+def notebook_page(path: Path, output: Path) -> tuple[str, dict[str, bytes]]:
+    """A notebook executed in quick mode, as Markdown with its outputs; its images are
+    returned apart (file name -> bytes) so that the page links them."""
+    import nbclient
+    import nbformat
+    from nbconvert import MarkdownExporter
+
+    notebook = nbformat.read(path, as_version=4)
+    env = dict(os.environ, WSANCVX_QUICK="1", WSANCVX_OUTPUT=str(output))
+    client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="python3",
+                                     resources={"metadata": {"path": str(path.parent)}})
+    client.execute(env=env)
+    body, resources = MarkdownExporter().from_notebook_node(
+        notebook, resources={"output_files_dir": path.stem})
+    return LOCAL_LINK.sub(r"`\1`", body), dict(resources.get("outputs", {}))
+
+
+# --- the hooks --------------------------------------------------------------------------------
+
+def _generated(config: Any, uri: str, content: str | bytes) -> File:
+    return File.generated(config, uri, content=content)
+
+
+def on_files(files: Files, config: Any) -> Files:
+    """Add the pages written from the code, the notebooks and the drawn figures."""
+    files.append(_generated(config, "cli.md", cli_reference()))
+    files.append(_generated(config, "api/index.md", api_index()))
+    for module in SUBPACKAGES:
+        files.append(_generated(config, "api/" + _api_file(module), api_page(module)))
+    files.append(_generated(config, "reproduction.md", reproduction_page()))
+    for figure in _results_figures():
+        if (ROOT / figure).is_file():
+            files.append(_generated(config, figure, (ROOT / figure).read_bytes()))
+    if os.environ.get("WSANCVX_DOCS_NOTEBOOKS", "1") != "0":
+        _add_notebooks(files, config)
+    return files
+
+
+def _add_notebooks(files: Files, config: Any) -> None:
+    with tempfile.TemporaryDirectory(prefix="wsancvx-docs-") as scratch:
+        for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+            LOG.info("executing %s", path.name)
+            body, images = notebook_page(path, Path(scratch) / path.stem)
+            files.append(_generated(config, f"notebooks/{path.stem}.md", body))
+            for name, data in images.items():
+                files.append(_generated(config, f"notebooks/{name}", data))
+
+
+def on_page_markdown(markdown: str, page: Any, config: Any, files: Files) -> str:
+    """Re-root links to the snapshot, and re-point the generated reports' figure links
+    (see :func:`rewrite_results_links`)."""
+    uri = page.file.src_uri
+    depth = uri.count("/")
+    # Provenance blocks link the snapshot from the repository root (``../docs/generated/``
+    # from ``docs/``, right on GitHub); in the site ``docs/`` is the root.
+    markdown = markdown.replace("](" + "../" * (depth + 1) + "docs/", "](" + "../" * depth)
+    if not uri.startswith("generated/"):
+        return markdown
+    present = {f.src_uri for f in files if f.src_uri.startswith("results/")}
+    return rewrite_results_links(markdown, present, depth=depth)
