@@ -46,6 +46,8 @@ plugins:
         python:
           paths: ["."]
           options:
+            extensions:
+              - docs/_site/griffe_rst.py:RstToMarkdown
             docstring_style: numpy
             show_source: false
             show_root_heading: true

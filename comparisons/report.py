@@ -284,3 +284,112 @@ def build_report(root: str | Path, order: Sequence[str] = ("gap", "scaling", "pa
 __all__ = ["MODES", "build_report", "collect_sections", "format_value", "markdown_table",
            "mode_folder", "mode_line", "mode_name", "save_figure", "save_section",
            "section_mode", "write_tables"]
+
+
+# --- figure conventions (every suite's and paper figure's axes) ---------------------------
+
+#: Axis labels with their units, shared by every figure.
+LABEL_STEP = "control step k"
+LABEL_J = "J(k) = J1 + α·E (°C²)"
+LABEL_J1 = "control error J1(k) = Σ (x − x*)² (°C²)"
+LABEL_J_A = "J_a, mean of J(k) over the run (°C²)"
+#: Curves closer than this (relative) cannot be told apart in a figure: they are said to
+#: coincide, with the tolerance they actually meet (and are drawn so that both stay visible).
+COINCIDE_VISIBLE = 1e-3
+
+
+def integer_ticks(axis: Any) -> None:
+    """Integer ticks only (control steps, counts): never 2.5 steps."""
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_major_locator(MaxNLocator(integer=True))
+
+
+def log_axis(ax: Any, which: str = "y") -> None:
+    """A log scale where the data span a decade or more (else the linear scale stays: a log
+    axis over less than a decade shows one tick label, if any), with ticks that read as
+    numbers (``20000``, ``5e+06``): 1, 2 and 5 per decade below three decades, else the
+    decades. Call it once the data are drawn."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis = ax.yaxis if which == "y" else ax.xaxis
+    # Numbers as such on either scale: no "1e9" offset above the axis, where a title is.
+    axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    low, high = ax.dataLim.intervaly if which == "y" else ax.dataLim.intervalx
+    if not low > 0 or high / low < 10:
+        return
+    getattr(ax, f"set_{which}scale")("log")
+    subs = (1.0, 2.0, 5.0) if high / low < 1000 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10, subs=subs))
+    axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def value_ticks(ax: Any, values: Sequence[float], which: str = "x") -> None:
+    """Ticks exactly at ``values`` (network sizes, probabilities), written as plain numbers,
+    on a linear or log axis alike; no minor labels to overlap them."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    axis.set_major_locator(FixedLocator(sorted(set(values))))
+    formatter = ScalarFormatter()
+    formatter.set_scientific(False)
+    axis.set_major_formatter(formatter)
+    axis.set_minor_locator(NullLocator())
+    axis.set_minor_formatter(NullFormatter())
+
+
+def shared_legend(ax: Any, *others: Any, **options: Any) -> None:
+    """One legend for the lines of ``ax`` and of its twin axes."""
+    handles, labels = ax.get_legend_handles_labels()
+    for other in others:
+        more_handles, more_labels = other.get_legend_handles_labels()
+        handles, labels = handles + more_handles, labels + more_labels
+    ax.legend(handles, labels, **options)
+
+
+def max_relative_difference(a: Any, b: Any) -> float:
+    """max |a − b| / max(|b|, tiny) over aligned samples (inf if the shapes differ)."""
+    import numpy as np
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.size == 0:
+        return math.inf
+    scale = np.maximum(np.abs(b), np.finfo(float).tiny)
+    return float(np.max(np.abs(a - b) / scale))
+
+
+#: Line styles that keep equal curves apart: each later curve gets dashes and sparse
+#: markers, so a curve drawn over another still shows.
+LINE_STYLES = (
+    {"linestyle": "-"},
+    {"linestyle": "--", "marker": "o", "markevery": (0, 4), "markersize": 4,
+     "fillstyle": "none"},
+    {"linestyle": "-."},
+    {"linestyle": ":", "marker": "s", "markevery": (2, 4), "markersize": 3},
+    {"linestyle": (0, (5, 1)), "marker": "^", "markevery": (1, 4), "markersize": 4},
+    {"linestyle": (0, (1, 1)), "marker": "v", "markevery": (3, 4), "markersize": 4},
+)
+
+
+def line_style(index: int) -> dict[str, Any]:
+    """The ``index``-th of :data:`LINE_STYLES` (cycled)."""
+    return dict(LINE_STYLES[index % len(LINE_STYLES)])
+
+
+def coincident_pairs(*panels: dict[str, Any], visible: float = COINCIDE_VISIBLE
+                     ) -> list[str]:
+    """"a and b coincide to 1e-05" for every pair of named curves (equal-length arrays,
+    one dict per panel) that no panel can tell apart: their largest
+    :func:`max_relative_difference` over the panels is at most ``visible``. The tolerance
+    quoted is that difference rounded up to a power of ten — computed, never assumed."""
+    names = list(panels[0])
+    notes = []
+    for i, first in enumerate(names):
+        for second in names[i + 1:]:
+            worst = max(max_relative_difference(panel[second], panel[first])
+                        for panel in panels)
+            if worst <= visible:
+                power = math.ceil(math.log10(max(worst, 1e-16)))
+                notes.append(f"{first} and {second} coincide to 1e{power:+03d}")
+    return notes

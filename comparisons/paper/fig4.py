@@ -23,6 +23,16 @@ from comparisons.paper.common import (
     standalone,
     write_table,
 )
+from comparisons.report import (
+    LABEL_J,
+    LABEL_J_A,
+    LABEL_STEP,
+    integer_ticks,
+    line_style,
+    log_axis,
+    shared_legend,
+    value_ticks,
+)
 from comparisons.store import Cell
 
 CASES = {"Case 1 (parallel)": "parallel", "Case 2 (k = 1, 3, 5)": "sequential",
@@ -83,27 +93,40 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     random["p_e"] = random["label"].str.replace("p_e = ", "").astype(float)
     fig, ax = axes(4, width=4.2)
     case1 = mean_by(cases[cases["label"] == next(iter(CASES))], ["k"], "J")
-    ax[0].plot(case1["k"], case1["J"], marker=".")
-    ax[0].set(title="(a) parallel events", xlabel="step k", ylabel="J(k)", yscale="log")
-    for label in CASES:
+    ax[0].plot(case1["k"], case1["J"], marker=".", label=next(iter(CASES)))
+    ax[0].set(title="(a) parallel events", xlabel=LABEL_STEP, ylabel=LABEL_J)
+    ax[0].legend(fontsize=7)
+    for i, label in enumerate(CASES):
         curve = mean_by(cases[cases["label"] == label], ["k"], "J")
-        ax[1].plot(curve["k"], curve["J"], label=label)
-    ax[1].set(title="(b) sequential events", xlabel="step k", ylabel="J(k)", yscale="log")
+        ax[1].plot(curve["k"], curve["J"], label=label, **line_style(i))
+    ax[1].set(title="(b) sequential events", xlabel=LABEL_STEP, ylabel=LABEL_J)
     ax[1].legend(fontsize=7)
     first = cases[cases["label"] == next(iter(CASES))]
-    for column, label in (("iterations_outer", "n_λ(k) outer"),
-                          ("iterations_inner", "n_u(k) inner (total)")):
+    for column, label in (("iterations_outer", "n_λ(k): outer iterations"),
+                          ("iterations_inner", "n_u(k): inner iterations (total)")):
         curve = mean_by(first, ["k"], column)
         ax[2].plot(curve["k"], curve[column], marker=".", label=label)
-    ax[2].set(title="(c) LDA iterations per step", xlabel="step k", yscale="symlog")
+    ax[2].set(title="(c) LDA iterations per step (Case 1)", xlabel=LABEL_STEP,
+              ylabel="iterations per control step (count)", ylim=(0, None))
     ax[2].legend(fontsize=7)
     by_p = random.groupby("p_e", as_index=False).agg(J_a=("J", "mean"),
                                                      outer=("iterations_outer", "mean"))
-    ax[3].plot(by_p["p_e"], by_p["J_a"], marker="o", label="J_a")
-    ax[3].set(title="(d) random events (n = 100)", xlabel="p_e", ylabel="J_a")
+    ax[3].plot(by_p["p_e"], by_p["J_a"], marker="o", label="J_a (left axis)")
+    ax[3].set(title="(d) random events (n = 100)", xlabel="event probability p_e per POI and step",
+              ylabel=LABEL_J_A)
     twin = ax[3].twinx()
-    twin.plot(by_p["p_e"], by_p["outer"], marker="s", color="tab:red", label="outer / step")
-    twin.set_ylabel("outer iterations per step")
+    twin.plot(by_p["p_e"], by_p["outer"], marker="s", linestyle="--", color="tab:red",
+              label="outer iterations per step (right axis)")
+    twin.set_ylabel("mean outer iterations n_λ per step (count)")
+    # Below the panel: the two axes' lines cross everywhere inside it.
+    shared_legend(ax[3], twin, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2))
+    for panel in ax[:3]:
+        integer_ticks(panel.xaxis)
+        if panel is not ax[2]:
+            log_axis(panel)
+    log_axis(ax[3])
+    integer_ticks(ax[2].yaxis)
+    value_ticks(ax[3], list(by_p["p_e"]))
     png = save_figure(fig, out_dir, "fig4")
     text = write_table(case_table(cases), out_dir, "fig4_cases")
     text_random = write_table(random_table(random), out_dir, "fig4_random")

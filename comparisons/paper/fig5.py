@@ -20,6 +20,7 @@ from comparisons.paper.common import (
     standalone,
     write_table,
 )
+from comparisons.report import LABEL_STEP, integer_ticks
 from comparisons.store import Cell
 
 
@@ -42,7 +43,9 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
             ["rmse_fkf", "rmse_ckf"]].mean()
         ax[panel].plot(part["k"], part["rmse_ckf"], label="CKF", marker="x")
         ax[panel].plot(part["k"], part["rmse_fkf"], label="FKF (χ² isolation)", marker=".")
-        ax[panel].set(title=title, xlabel="step k", ylabel="RMSE (°C)")
+        ax[panel].set(title=title, xlabel=LABEL_STEP,
+                      ylabel="RMSE of the estimate x̂(k|k) over POIs (°C)")
+        integer_ticks(ax[panel].xaxis)
         ax[panel].legend(fontsize=8)
     png = save_figure(fig, out_dir, "fig5")
     # one seed per row; the RMSE columns are means over the run's steps
@@ -55,7 +58,10 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     write_table(per_step, out_dir, "fig5_per_step")
     text = write_table(summary, out_dir, "fig5")
     return (f"### Fig. 5 — FKF against CKF\n\n![Fig. 5](paper/{png})\n\n"
-            f"Figure: {seeds_note(table)}. Table: one seed per row.\n\n{text}\n")
+            f"Figure: {seeds_note(table)}. Table: one (condition, seed) per row; `label` normal "
+            f"or faulty readings, the RMSE columns (°C) the means over the run's steps of each "
+            f"filter's root-mean-square estimation error over POIs, `ckf_over_fkf` their "
+            f"ratio.\n\n{text}\n")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,15 @@ from comparisons.paper.common import (
     standalone,
     write_table,
 )
+from comparisons.report import (
+    LABEL_J,
+    LABEL_J1,
+    LABEL_STEP,
+    coincident_pairs,
+    integer_ticks,
+    line_style,
+    log_axis,
+)
 from comparisons.store import Cell
 from wsancvx.simulation.loop import settling_step
 
@@ -49,14 +58,23 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     """Draw Fig. 6 and write the convergence table."""
     table = frame(rows)
     fig, ax = axes(2)
-    for name in table["label"].unique():
+    curves: dict[str, dict[str, Any]] = {"J": {}, "J1": {}}
+    for i, name in enumerate(table["label"].unique()):
         part = table[table["label"] == name]
         for panel, column in enumerate(("J", "J1")):
             curve = mean_by(part, ["k"], column)
-            ax[panel].plot(curve["k"], curve[column], label=name)
-    ax[0].set(title="J(k)", xlabel="step k", yscale="log")
-    ax[1].set(title="control error J1(k)", xlabel="step k", yscale="log")
+            curves[column][name] = curve[column].to_numpy()
+            ax[panel].plot(curve["k"], curve[column], label=name, **line_style(i))
+    ax[0].set(title="(a) cost J(k)", xlabel=LABEL_STEP, ylabel=LABEL_J)
+    ax[1].set(title="(b) control error J1(k)", xlabel=LABEL_STEP, ylabel=LABEL_J1)
+    for panel in ax:
+        integer_ticks(panel.xaxis)
+        log_axis(panel)
     ax[0].legend(fontsize=8)
+    # Curves no panel can tell apart are said so, with the tolerance they actually meet.
+    same = coincident_pairs(curves["J"], curves["J1"])
+    if same:
+        ax[0].text(0.02, 0.03, "; ".join(same), transform=ax[0].transAxes, fontsize=8)
     png = save_figure(fig, out_dir, "fig6")
     summary_rows = []
     for (name, seed), part in table.groupby(["label", "seed"]):
@@ -70,8 +88,22 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
         })
     summary = frame(summary_rows).sort_values(["seed", "J_a"])
     text = write_table(summary, out_dir, "fig6")
+    coincide = (" Equal curves: " + "; ".join(same) + " (the largest relative difference "
+                "of their J and J1 curves, rounded up), so the later one is drawn dashed with "
+                "markers."
+                if same else "")
     return (f"### Fig. 6 — control schemes compared\n\n![Fig. 6](paper/{png})\n\n"
-            f"Figure: {seeds_note(table)}. Table: one (controller, seed) per row.\n\n{text}\n")
+            f"Figure: {seeds_note(table)}.{coincide} Table: one (controller, seed) per row; "
+            f"{COLUMNS_NOTE}\n\n{text}\n")
+
+
+#: The columns of the Fig. 6 table, defined (the section prints this).
+COLUMNS_NOTE = (
+    "`J_a` the mean of J(k) over the run (°C²); `J1_final` the mean control error J1 over "
+    "the last 5 steps (°C²); `settling_step_J1` the first step after which J1 stays within "
+    "10 % of its final level (the mean of its last 10 steps); `in_band_last5` the share of "
+    "POIs inside the band [x* − ε, x* + ε], averaged over the last 5 steps; `energy_J` the "
+    "actuators' energy summed over the run (J).")
 
 
 if __name__ == "__main__":

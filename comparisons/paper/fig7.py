@@ -18,6 +18,7 @@ from comparisons.paper.common import (
     standalone,
     write_table,
 )
+from comparisons.report import LABEL_J, LABEL_STEP, integer_ticks, line_style, log_axis
 from comparisons.store import Cell
 
 FAILED = (0, 2, 4, 6, 8)
@@ -41,20 +42,23 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     fig, ax = axes(2)
     for panel, prefix in enumerate(("n_f", "g_d")):
         part = table[table["label"].str.startswith(prefix)]
-        for label in part["label"].unique():
+        for i, label in enumerate(part["label"].unique()):
             curve = mean_by(part[part["label"] == label], ["k"], "J")
-            ax[panel].plot(curve["k"], curve["J"], label=label)
-        ax[panel].set(xlabel="step k", ylabel="J(k)", yscale="log",
-                      title="(a) actuator failure" if prefix == "n_f"
-                      else "(b) inaccurate system model")
+            ax[panel].plot(curve["k"], curve["J"], label=label, **line_style(i))
+        ax[panel].set(xlabel=LABEL_STEP, ylabel=LABEL_J,
+                      title="(a) actuator failure: n_f failed actuators" if prefix == "n_f"
+                      else "(b) inaccurate system model: model error g_d")
+        integer_ticks(ax[panel].xaxis)
+        log_axis(ax[panel])
         ax[panel].legend(fontsize=7)
     png = save_figure(fig, out_dir, "fig7")
     summary = table.groupby(["label", "seed"], as_index=False, sort=False).agg(
         J_a=("J", "mean"), J1_mean=("J1", "mean"))
     text = write_table(summary, out_dir, "fig7")
     return (f"### Fig. 7 — abnormal conditions\n\n![Fig. 7](paper/{png})\n\n"
-            f"Figure: {seeds_note(table)}. Table: one (setting, seed) per row; J_a and "
-            f"J1_mean are means over the run's steps.\n\n{text}\n")
+            f"Figure: {seeds_note(table)}. Table: one (setting, seed) per row; `J_a` and "
+            f"`J1_mean` are the means of J(k) and of the control error J1(k) over the run's "
+            f"steps (°C²).\n\n{text}\n")
 
 
 if __name__ == "__main__":

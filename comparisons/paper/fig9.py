@@ -18,6 +18,7 @@ from comparisons.paper.common import (
     standalone,
     write_table,
 )
+from comparisons.report import LABEL_J_A, log_axis, value_ticks
 from comparisons.store import Cell
 
 
@@ -51,15 +52,20 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     fig, ax = axes(2)
     case1 = curves[curves["label"].str.startswith("case 1")].sort_values("n_a")
     case2 = curves[curves["label"].str.startswith("case 2")].sort_values("n_p")
-    ax[0].plot(case1["n_a"], case1["J_a"], marker="o")
-    ax[0].set(title="(a) n_p = 50", xlabel="n_a", ylabel="J_a")
-    ax[1].plot(case2["n_p"], case2["J_a"], marker="o")
-    ax[1].set(title="(b) n_a = 50", xlabel="n_p", ylabel="J_a")
+    ax[0].plot(case1["n_a"], case1["J_a"], marker="o", label="J_a, n_p = 50")
+    ax[0].set(title="(a) n_p = 50 POIs", xlabel="number of actuators n_a", ylabel=LABEL_J_A)
+    ax[1].plot(case2["n_p"], case2["J_a"], marker="o", label="J_a, n_a = 50")
+    ax[1].set(title="(b) n_a = 50 actuators", xlabel="number of POIs n_p", ylabel=LABEL_J_A)
+    for panel, values in ((ax[0], case1["n_a"]), (ax[1], case2["n_p"])):
+        log_axis(panel)  # J_a spans orders of magnitude where a POI cannot be reached
+        value_ticks(panel, list(values))
+        panel.legend(fontsize=8)
     png = save_figure(fig, out_dir, "fig9")
     text = write_table(summary[["case", "n_a", "n_p", "seed", "J_a"]], out_dir, "fig9")
     return (f"### Fig. 9 — node configurations\n\n![Fig. 9](paper/{png})\n\n"
-            f"Figure: {seeds_note(table)}. Table: one (configuration, seed) per row; J_a is "
-            f"the mean over the run's steps.\n\n{text}\n")
+            f"Figure: {seeds_note(table)}. Table: one (configuration, seed) per row; `case` "
+            f"the configuration swept, `n_a` actuators, `n_p` POIs, `J_a` the mean of J(k) "
+            f"over the run's steps (°C²).\n\n{text}\n")
 
 
 if __name__ == "__main__":

@@ -179,18 +179,20 @@ def _figure(frame: Any, out_dir: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import save_figure
+    from comparisons.report import log_axis, save_figure, value_ticks
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     nominal = frame[(frame["loss"] == 0.0) & (frame["radio_range"] == 30.0)]
+    dt = float(frame["dt"].iloc[0])
     for (family, method), part in nominal.groupby(["family", "method"]):
         by_n = part.groupby("n_a")["time_s"].median()
         left.plot(by_n.index, by_n.values, marker="o", label=f"{method} ({family})")
-    left.axhline(float(frame["dt"].iloc[0]), color="grey", ls="--", lw=0.8, label="Δ")
+    left.axhline(dt, color="grey", ls="--", lw=0.8, label=f"control period Δ = {dt:g} s")
     left.set_xscale("log")
-    left.set_yscale("log")
-    left.set_xlabel("n_a")
-    left.set_ylabel("median network time per step (s)")
+    value_ticks(left, list(nominal["n_a"].unique()))
+    log_axis(left)
+    left.set_xlabel("number of actuators n_a")
+    left.set_ylabel("median network time per control step (s)")
     left.set_title("(a) network time against n_a")
     left.legend(fontsize=7)
     small = frame[(frame["n"] == 30) & (frame["family"] == "scaled")
@@ -198,9 +200,10 @@ def _figure(frame: Any, out_dir: Path) -> None:
     for method, part in small.groupby("method"):
         by_p = part.groupby("loss")["time_s"].median()
         right.plot(by_p.index, by_p.values, marker="o", label=method)
-    right.axhline(float(frame["dt"].iloc[0]), color="grey", ls="--", lw=0.8)
-    right.set_xlabel("per-frame loss probability")
-    right.set_ylabel("median network time per step (s)")
+    right.axhline(dt, color="grey", ls="--", lw=0.8, label=f"control period Δ = {dt:g} s")
+    value_ticks(right, list(small["loss"].unique()))
+    right.set_xlabel("per-frame loss probability p")
+    right.set_ylabel("median network time per control step (s)")
     right.set_title("(b) N = 30: network time against loss")
     right.legend(fontsize=7)
     fig.tight_layout()

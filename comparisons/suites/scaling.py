@@ -180,7 +180,7 @@ def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import save_figure
+    from comparisons.report import integer_ticks, line_style, log_axis, save_figure, value_ticks
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     if len(deltas):
@@ -188,28 +188,34 @@ def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
         shown = lda if len(lda) else deltas[deltas["method"] == deltas["method"].iloc[0]]
         label = shown["method"].iloc[0] if len(shown) else "-"
         colours = plt.get_cmap("viridis")(np.linspace(0, 0.9, max(1, shown["n"].nunique())))
-        for colour, (n, part) in zip(colours, shown.groupby("n"), strict=False):
+        # Each size its own dashes and markers: the curves often lie on top of each other.
+        for i, (colour, (n, part)) in enumerate(zip(colours, shown.groupby("n"),
+                                                    strict=False)):
+            style = {"marker": "o", **line_style(i), "markersize": 4, "markevery": 1}
             for index, (_, run) in enumerate(part.groupby("seed")):
                 left.plot(run["k"], run["delta_J_percent"], color=colour, lw=1.2,
-                          marker="o", ms=3, label=f"N = {n}" if index == 0 else None)
+                          label=f"N = {n}" if index == 0 else None, **style)
         for bound in (PAPER_DELTA_J_PERCENT, -PAPER_DELTA_J_PERCENT):
             left.axhline(bound, color="grey", ls="--", lw=0.8)
         worst = float(shown["delta_J_percent"].abs().max()) if len(shown) else math.nan
-        left.text(0.02, 0.04, f"max |ΔJ| = {worst:.2g} %", transform=left.transAxes)
+        left.text(0.02, 0.6, f"max |ΔJ| = {worst:.2g} % over every N and k",
+                  transform=left.transAxes, fontsize=8)
         left.set_title(f"(a) ΔJ(k) of {label} against {BASELINE} (dashed: ±8 %)")
-        left.legend(fontsize=7)
+        left.legend(fontsize=7, loc="center right")
     else:
         left.set_title(f"(a) ΔJ(k): {BASELINE} not installed")
     left.set_xlabel("control step k")
-    left.set_ylabel("ΔJ(k)  (%)")
+    left.set_ylabel("ΔJ(k) = (J(k) − J_s(k)) / J_s(0) (%)")
+    integer_ticks(left.xaxis)
     per_step = (frame.assign(t=frame["setup_time_s"] + frame["solve_time_s"])
                 .groupby(["method", "n"])["t"].mean().reset_index())
     for method in [m for m in METHODS if m in set(per_step["method"])]:
         part = per_step[per_step["method"] == method]
         right.plot(part["n"], part["t"].clip(lower=1e-6), marker="o", label=method)
     right.set_xscale("log")
-    right.set_yscale("log")
-    right.set_xlabel("N = n_a = n_p")
+    value_ticks(right, list(per_step["n"]))
+    log_axis(right)
+    right.set_xlabel("network size N = n_a = n_p (actuators, POIs)")
     right.set_ylabel("mean set-up + solve time per control step (s)")
     right.set_title("(b) computing time per control step")
     right.legend(fontsize=7)

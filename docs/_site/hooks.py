@@ -6,12 +6,14 @@ The site is built from the repository as it is, so that no page can drift from t
   ``--help``);
 - ``api/*.md`` list every name of ``wsancvx.__all__`` and of the main subpackages'
   ``__all__`` for mkdocstrings, which renders them from the docstrings;
-- ``reproduction.md`` is ``REPRODUCTION.md`` with its links re-rooted to the site;
+- ``reproduction.md`` is ``REPRODUCTION.md`` with its links re-rooted to the site and the
+  paper's figures (as our runs drew them, from the snapshot) above their tables;
 - ``notebooks/*.md`` are the notebooks, executed in quick mode and converted with their
   outputs (figures embedded);
 - the generated reports (``docs/generated/*.md``, the stamped snapshot) are pages as they
-  are; a figure they link under ``results/`` is copied into the site when a run has drawn
-  it, else replaced by a note naming the command that draws it.
+  are (their PNG figures are in the snapshot too, ``docs/generated/figures/``); a file they
+  link under ``results/`` (a PDF) is copied into the site when a run has drawn it here, else
+  named in words.
 """
 
 from __future__ import annotations
@@ -151,10 +153,33 @@ def api_page(module: str) -> str:
 
 # --- REPRODUCTION.md and the generated reports ------------------------------------------------
 
+#: The suite artifact whose snapshot holds each figure of the paper.
+PAPER_FIGURES = {"4": "paper", "5": "paper", "6": "paper", "7": "paper", "8": "scaling",
+                 "9": "paper"}
+FIGURE_CAPTION = re.compile(r"^Fig\. (\d)\b", re.MULTILINE)
+
+
 def reproduction_page() -> str:
-    """``REPRODUCTION.md`` with its repository-relative links re-rooted to the site."""
-    text = (ROOT / "REPRODUCTION.md").read_text()
-    return re.sub(r"\]\(docs/", "](", text)
+    """``REPRODUCTION.md`` with its repository-relative links re-rooted to the site, and each
+    figure of the paper shown above the first table that reproduces it (from the snapshot,
+    ``docs/generated/figures/``)."""
+    text = re.sub(r"\]\(docs/", "](", (ROOT / "REPRODUCTION.md").read_text())
+    shown: set[str] = set()
+
+    def figure(match: re.Match[str]) -> str:
+        number = match[1]
+        if number in shown or number not in PAPER_FIGURES:
+            return match[0]
+        shown.add(number)
+        artifact = PAPER_FIGURES[number]
+        path = f"generated/figures/{artifact}/fig{number}.png"
+        if (ROOT / "docs" / path).is_file():
+            return f"![Fig. {number}, our run]({path})\n\n{match[0]}"
+        return (f"*Fig. {number}: not in this snapshot; `make numbers` (or "
+                f"`python -m comparisons.publish --regenerate {artifact}`) keeps it in "
+                f"`docs/generated/figures/{artifact}/`.*\n\n{match[0]}")
+
+    return FIGURE_CAPTION.sub(figure, text)
 
 
 def _results_figures() -> list[str]:

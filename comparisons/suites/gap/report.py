@@ -59,7 +59,7 @@ def _figure(frame: Any, out_dir: Path) -> None:
     with_gap = feasible[feasible["rel_gap"].notna()]
     methods = list(dict.fromkeys(frame["method"]))
     colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(2, len(methods))))
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.2))
     for i, method in enumerate(methods):
         part = with_gap[with_gap["method"] == method]
         gaps = np.maximum(part["rel_gap"].abs().to_numpy(dtype=float), 1e-17)
@@ -71,14 +71,17 @@ def _figure(frame: Any, out_dir: Path) -> None:
                       color=colours[i], marker="os^vD<>ph*X"[i % 11], label=method)
     left.set_xticks(range(len(methods)), methods, rotation=45, ha="right")
     left.set_yscale("log")
-    left.set_ylabel("|J − J_ref| / |J_ref|  (zero drawn at 1e-17)")
+    left.set_xlabel("method")
+    left.set_ylabel("|J − J_ref| / |J_ref|  (no unit; zero drawn at 1e-17)")
     left.set_title("(a) relative gap to the certified optimum")
     right.set_xscale("log")
     right.set_yscale("log")
-    right.set_xlabel("n_a")
+    right.set_xlabel("number of actuators n_a (points spread sideways per method)")
     right.set_ylabel("set-up + solve time (s), warm-up excluded")
     right.set_title("(b) time per feasible instance")
-    right.legend(fontsize=7, ncol=2)
+    # Beside the panel, not over the points.
+    right.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="method",
+                 title_fontsize=7)
     fig.tight_layout()
     save_figure(fig, out_dir, "gap")
 
