@@ -74,6 +74,12 @@ def _iters(result: SolveResult, key: str) -> int:
     return result.iterations[key] if result.iterations else 0
 
 
+#: The gap column of the tables, defined (the report prints it).
+GAP_COLUMN = ("`max abs. rel. gap` the largest |J_lda − J_ref| / max(1, |J_ref|) over the runs, "
+              "J_ref Clarabel's certified objective (unsigned: an output below the reference "
+              "counts by its distance too)")
+
+
 def _gap(result: SolveResult, reference: SolveResult) -> float:
     assert result.objective is not None and reference.objective is not None
     return (result.objective - reference.objective) / max(1.0, abs(reference.objective))
@@ -290,8 +296,8 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
     })
     lines += ["## 2. Network size (scaled-N, seed 0, warm lda)", "",
               "| n_a | subsystems | largest | lda ms/step | µs per actuator | "
-              "Clarabel ms/step | ratio | max gap |", "| --- | --- | --- | --- | --- | --- | --- |"
-              " --- |"]
+              "Clarabel ms/step | ratio | max abs. rel. gap |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     table_start = len(lines) - 2
     for row in scaling(sizes, 4 if args.quick else 6, args.clarabel_max):
         ratio = row["clarabel_ms"] / row["lda_ms"]
@@ -304,6 +310,9 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
                       f"size_{n}_clarabel_ms": f"{row['clarabel_ms']:.2f}",
                       f"size_{n}_ratio": f"{ratio:.1f}x"})
     facts["size_table"] = "\n".join(lines[table_start:])
+    lines += ["", f"Columns: `subsystems` and `largest` the number of subsystems and the actuators "
+              f"of the largest; `lda ms/step` and `Clarabel ms/step` median set-up + solve time "
+              f"over the warm steps; `ratio` Clarabel over lda; {GAP_COLUMN}."]
     facts["size_largest"] = str(sizes[-1])
     facts["size_largest_ratio"] = facts[f"size_{sizes[-1]}_ratio"]
     facts["size_largest_lda_ms"] = facts[f"size_{sizes[-1]}_lda_ms"]
@@ -340,7 +349,8 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
               "; inner messages are "
               "lost with probability p and the receiver keeps the last value; outer bundles "
               "and answers are resent until they arrive.", "",
-              "| p | certified | max gap | max violation | n_λ first steps | n_u first steps | "
+              "| p | certified | max abs. rel. gap | max violation | n_λ first steps | "
+              "n_u first steps | "
               "max n_λ loop k >= 2 | messages first steps | delivered |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in lossy([0, 1, 2, 3, 4], 8 if args.quick else 20):
@@ -351,7 +361,13 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
         facts[f"lossy_{row['p']}_certified"] = f"{row['certified']}/{row['runs']}"
         facts[f"lossy_{row['p']}_messages"] = f"{row['messages_first']:.0f}"
         facts[f"lossy_{row['p']}_inner"] = f"{row['inner_first']:.1f}"
+    lines += ["", f"Columns: `certified` runs whose certificate proves optimality, of all runs; "
+              f"{GAP_COLUMN}; `max violation` the largest relative constraint violation; "
+              f"`n_λ`, `n_u` mean outer and inner iterations of the first steps; `delivered` the "
+              f"share of inner messages that arrived."]
     lines += ["", "## 5. The printed algorithm (lda-paper, δ = 1e-3)", "",
+              "Here `gap` is signed, (J − J_ref) / max(1, |J_ref|): the printed algorithm "
+              "stops at points on either side of the optimum.", "",
               "| seed | options | status | outer | inner | gap | violation | wall s |",
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in paper_mode([0, 1] if args.quick else [0, 1, 2]):
