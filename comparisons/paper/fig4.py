@@ -133,9 +133,13 @@ def finish(rows: list[dict[str, Any]], quick: bool, out_dir: Path) -> str:
     controller = str(table["controller"].iloc[0])
     return (f"### Fig. 4 — events handled by {controller}\n\n![Fig. 4](paper/{png})\n\n"
             f"Figure: {seeds_note(table)}. Table: one seed per row; k = 1 is the cold first "
-            "step (no warm start), k > 1 the warm steps.\n\n"
-            f"{text}\n\nRandom events (n_a = n_s = n_p = 100), one seed per row:\n\n"
-            f"{text_random}\n")
+            "step (no warm start), k > 1 the warm steps. Columns: `steps` control steps of the "
+            "run; `J_a` the mean of J(k) over them and `J(k=1)`, `J(last k)` its first and last "
+            "value (°C²); `outer it.`, `inner it.` LDA's outer (multiplier) and inner (output) "
+            "iterations at the step named.\n\n"
+            f"{text}\n\nRandom events (n_a = n_s = n_p = 100), one seed per row; `p_e` the "
+            "probability of an event per POI and step, `mean outer it. per step` the mean over "
+            f"the run's steps:\n\n{text_random}\n")
 
 
 if __name__ == "__main__":

@@ -105,6 +105,24 @@ def run_cell(family: str, n: int, seed: int, method: str, loss: float, radio_ran
 
 
 # ------------------------------------------------------------------ analysis
+#: Every column of the two tables, defined (the section prints them).
+COLUMNS = {
+    "family, n": "scenario family and size N (n_a = n_p = N)",
+    "loss": "per-frame loss probability",
+    "radio_range": "radio range (m)",
+    "lda s, centralized s": "median network time per control step of lda and of "
+                            "gather – solve – broadcast (s)",
+    "steps": "control steps replayed on the network",
+    "median network s, max network s": "network time per control step (s), median and largest",
+    "median rounds": "synchronous rounds per step",
+    "median frames sent": "802.15.4 frames per step, resends included",
+    "median CPU ms": "the method's own computing time per step (ms)",
+    "within Δ": "share of steps whose network time fits in the control period Δ",
+    "extrapolated rounds": "inner rounds charged their mean time instead of simulated",
+    "complete": "whether every step's rounds were all delivered",
+}
+
+
 def summary_table(frame: Any) -> Any:
     """Per case and method: median network time, rounds, frames, within-Δ fraction."""
     import pandas as pd
@@ -167,6 +185,8 @@ def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
              "loop's PP(k) at the sampled steps. Δ = 0.5 s.", "",
              "### Crossover", "", markdown_table(crossover), "",
              "### Per case", "", markdown_table(summary), "",
+             "Columns: " + "; ".join(f"`{name}` {text}" for name, text in COLUMNS.items())
+             + ".", "",
              f"Tables: [{base}/summary.md]({base}/summary.md), [{base}/crossover.md]"
              f"({base}/crossover.md), per step [{base}/steps.csv]({base}/steps.csv).", "",
              f"![network time]({base}/network.png) ([PDF]({base}/network.pdf))"]

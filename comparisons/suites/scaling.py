@@ -98,6 +98,33 @@ def delta_j(frame: Any, baseline: str = BASELINE) -> Any:
     return merged[["n", "seed", "k", "method", "J", "J_s", "J_s0", "delta_J_percent"]]
 
 
+#: The columns of the time table, defined (the section prints them).
+TIME_COLUMNS = {
+    "N": "network size, n_a = n_p",
+    "seeds, steps": "closed loops and control steps behind the row",
+    "mean step ms": "mean set-up + solve time per control step, first step included",
+    "median re-solve ms (k>1)": "median solve time of the warm steps",
+    "first set-up ms": "set-up (model building) time of the first step",
+    "warm-up s": "time warming the controller up in its processes, outside every step",
+    "median outer it., median inner it.": "the method's iterations per step (0 where it "
+                                          "does not report them)",
+    "median messages": "messages exchanged per step (distributed methods)",
+    f"{BASELINE} / method (time)": f"{BASELINE}'s mean step time over the method's",
+}
+#: The columns of the ΔJ table, defined.
+DELTA_COLUMNS = {
+    "steps compared": f"control steps where both the method and {BASELINE} have a J",
+    "max abs ΔJ %": "largest |ΔJ(k)| = |J(k) − J_s(k)| / J_s(0) over those steps, in % "
+                    "(unsigned)",
+    "mean ΔJ %": "mean of the signed ΔJ(k), in %",
+    f"< {PAPER_DELTA_J_PERCENT:g} %": "whether max abs ΔJ % is below the paper's bound",
+}
+
+
+def _columns(definitions: dict[str, str]) -> str:
+    return "Columns: " + "; ".join(f"`{name}` {text}" for name, text in definitions.items()) + "."
+
+
 def time_table(frame: Any) -> Any:
     """Per (N, method): time per control step and its parts, iterations, messages."""
     import pandas as pd
@@ -246,13 +273,14 @@ def _section(frame: Any, times: Any, summary: Any, quick: bool, out_dir: Path,
         "`warm-up s` column and never part of a step's time.",
     ]
     lines += ["", "### Fig. 8(b): time per control step", "",
-              table(times.drop(columns=["statuses"])), "",
+              table(times.drop(columns=["statuses"])), "", _columns(TIME_COLUMNS), "",
               "Statuses per (N, method): " + "; ".join(
                   f"N={n} {m}: {s}" for n, m, s in
                   zip(times["N"], times["method"], times["statuses"], strict=True)) + "."]
     if len(summary):
         lines += ["", f"### Fig. 8(a): ΔJ against {BASELINE}", "",
-                  f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary)]
+                  f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary), "",
+                  _columns(DELTA_COLUMNS)]
         below = sorted(set(summary[summary["mean ΔJ %"] < -1.0]["method"]))
         if below:
             lines += ["", f"A ΔJ well below 0 ({', '.join(below)}) means a lower J than "
