@@ -34,9 +34,11 @@ def _block(match: re.Match[str]) -> str:
 def markdown_of(text: str) -> str:
     """A docstring with Sphinx roles and ``::`` blocks written as Markdown."""
     text = LITERAL_BLOCK.sub(_block, ROLE.sub(_role, text))
-    if "```" in text:  # a fenced example may hold >>> lines of its own
-        return text
-    return DOCTEST.sub(lambda m: f"```pycon\n{m[0]}\n```", text)
+    # Doctest lines outside the fences (a fenced example may hold >>> lines of its own).
+    parts = re.split(r"(```.*?```)", text, flags=re.DOTALL)
+    return "".join(part if part.startswith("```")
+                   else DOCTEST.sub(lambda m: f"```pycon\n{m[0]}\n```", part)
+                   for part in parts)
 
 
 class RstToMarkdown(Extension):
