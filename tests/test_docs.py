@@ -98,7 +98,8 @@ def test_docstring_markup_becomes_markdown() -> None:
     pytest.importorskip("griffe")
     rst = _load("griffe_rst")
     text = ("Raises :class:`~wsancvx.errors.ConfigError` (see :func:`wsancvx.solve`).\n\n"
-            "Use it so::\n\n    x = solve(p)\n    y = 2\n\nThen\n\n>>> solve(p)  # doctest: +SKIP\n")
+            "Use it so::\n\n    x = solve(p)\n    y = 2\n\n"
+            "Then\n\n>>> solve(p)  # doctest: +SKIP\n")
     out = rst.markdown_of(text)
     assert "`ConfigError`" in out and "`wsancvx.solve`" in out and ":class:" not in out
     assert "so:\n\n```python\nx = solve(p)\ny = 2\n```" in out
