@@ -45,6 +45,13 @@ SUBPACKAGES = {
 
 #: Links of a report to a figure the command drew under ``results/``.
 RESULTS_IMAGE = re.compile(r"!\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
+#: The markers of a generated block (docs/generated.md). A marker that starts a line would
+#: open an HTML block in Markdown and cut its paragraph or list item in two, so the site
+#: drops them (what they enclose stays).
+GENERATED_LINE = re.compile(r"^[ \t]*<!-- (?:generated: [^>]*|/generated) -->[ \t]*\n",
+                            re.MULTILINE)
+GENERATED_MARK = re.compile(r"<!-- (?:generated: [^>]*|/generated) -->")
+
 #: A link of a notebook's report to a table in its output folder, which the site does not
 #: carry (the tables are shown in the page itself).
 LOCAL_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?!https?:|#)[^)\s]+\.(?:md|csv|pdf|json)\)")
@@ -261,10 +268,11 @@ def _add_notebooks(files: Files, config: Any) -> None:
 
 
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Files) -> str:
-    """Re-root links to the snapshot, and re-point the generated reports' figure links
-    (see :func:`rewrite_results_links`)."""
+    """Drop the generated-block markers, re-root links to the snapshot, and re-point the
+    generated reports' figure links (see :func:`rewrite_results_links`)."""
     uri = page.file.src_uri
     depth = uri.count("/")
+    markdown = GENERATED_MARK.sub("", GENERATED_LINE.sub("", markdown))
     # Provenance blocks link the snapshot from the repository root (``../docs/generated/``
     # from ``docs/``, right on GitHub); in the site ``docs/`` is the root.
     markdown = markdown.replace("](" + "../" * (depth + 1) + "docs/", "](" + "../" * depth)
