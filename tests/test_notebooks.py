@@ -48,6 +48,9 @@ def test_notebook_executes_and_embeds_what_it_promises(path, tmp_path, monkeypat
     output = tmp_path / "output"
     monkeypatch.setenv("WSANCVX_QUICK", "1")
     monkeypatch.setenv("WSANCVX_OUTPUT", str(output))
+    # The kernel imports this checkout, whatever copy of the package is installed.
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(ROOT),
+                                                                   os.environ.get("PYTHONPATH")])))
     before = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "notebooks").rglob("*")
                     if "__pycache__" not in p.parts)
     notebook = nbformat.read(path, as_version=4)

@@ -23,6 +23,7 @@ import importlib
 import logging
 import os
 import re
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,8 @@ from mkdocs.structure.files import File, Files
 
 ROOT = Path(__file__).resolve().parents[2]
 LOG = logging.getLogger("mkdocs.hooks.wsancvx")
+# The pages describe this checkout, whatever copy of the package is installed.
+sys.path.insert(0, str(ROOT))
 
 #: The main subpackages that get an API page of their own, with a one-line title.
 SUBPACKAGES = {
@@ -227,7 +230,8 @@ def notebook_page(path: Path, output: Path) -> tuple[str, dict[str, bytes]]:
     from nbconvert import MarkdownExporter
 
     notebook = nbformat.read(path, as_version=4)
-    env = dict(os.environ, WSANCVX_QUICK="1", WSANCVX_OUTPUT=str(output))
+    path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    env = dict(os.environ, WSANCVX_QUICK="1", WSANCVX_OUTPUT=str(output), PYTHONPATH=path)
     client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(path.parent)}})
     client.execute(env=env)

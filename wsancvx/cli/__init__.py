@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(export)
     export.add_argument("--step", type=positive_int, default=1,
                         help="control step k >= 1 (default 1)")
-    export.add_argument("-o", "--out", dest="output", required=True,
+    export.add_argument("-o", "--out", dest="output", metavar="FILE", required=True,
                         help="file to write (atomically)")
     export.add_argument("--force", action="store_true", help="replace an existing file")
     export.set_defaults(run=commands.cmd_export)

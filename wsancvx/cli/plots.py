@@ -58,7 +58,7 @@ def positive_float(text: str) -> float:
 def configure_scenario(parser: argparse.ArgumentParser) -> None:
     """Options of ``wsancvx plot-scenario``."""
     add_scenario_options(parser)
-    parser.add_argument("-o", "--out", dest="output", required=True,
+    parser.add_argument("-o", "--out", dest="output", metavar="FILE", required=True,
                         help="image to write (atomically): .png, .svg or .pdf")
     parser.add_argument("--force", action="store_true", help="replace an existing file")
     parser.add_argument("--ranges", choices=("none", "sensing", "action", "both"),
@@ -85,7 +85,7 @@ def configure_run(parser: argparse.ArgumentParser) -> None:
         elif action.dest == "preset":
             action.help = ("the preset the run was simulated with; not stored in the file "
                            "(default: paper)")
-    parser.add_argument("-o", "--out", dest="output", required=True,
+    parser.add_argument("-o", "--out", dest="output", metavar="FILE", required=True,
                         help="figure (.png, .svg, .pdf) or animation (.gif; .mp4 with ffmpeg)")
     parser.add_argument("--force", action="store_true", help="replace an existing file")
     parser.add_argument("--estimate", action="store_true",
