@@ -9,7 +9,8 @@ The site is built from the repository as it is, so that no page can drift from t
 - ``reproduction.md`` is ``REPRODUCTION.md`` with its links re-rooted to the site and the
   paper's figures (as our runs drew them, from the snapshot) above their tables;
 - ``notebooks/*.md`` are the notebooks, executed in quick mode and converted with their
-  outputs (figures embedded);
+  outputs (figures embedded); ``WSANCVX_DOCS_NOTEBOOKS=0`` leaves them out (a quick look
+  with ``mkdocs serve``; ``--strict`` then fails on the missing pages);
 - the generated reports (``docs/generated/*.md``, the stamped snapshot) are pages as they
   are (their PNG figures are in the snapshot too, ``docs/generated/figures/``); a file they
   link under ``results/`` (a PDF) is copied into the site when a run has drawn it here, else
@@ -48,6 +49,7 @@ SUBPACKAGES = {
 
 #: Links of a report to a figure the command drew under ``results/``.
 RESULTS_IMAGE = re.compile(r"!\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
+RESULTS_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
 #: The markers of a generated block (docs/generated.md). A marker that starts a line would
 #: open an HTML block in Markdown and cut its paragraph or list item in two, so the site
 #: drops them (what they enclose stays).
@@ -58,7 +60,6 @@ GENERATED_MARK = re.compile(r"<!-- (?:generated: [^>]*|/generated) -->")
 #: A link of a notebook's report to a table in its output folder, which the site does not
 #: carry (the tables are shown in the page itself).
 LOCAL_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?!https?:|#)[^)\s]+\.(?:md|csv|pdf|json)\)")
-RESULTS_LINK = re.compile(r"(?<!!)\[([^\]]*)\]\((?:\.\./)+(results/[^)\s]+)\)")
 
 
 # --- the command-line reference -------------------------------------------------------------
