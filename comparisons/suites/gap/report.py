@@ -13,6 +13,7 @@ from comparisons.suites.gap.reference import REFERENCE_GAP, REFERENCE_METHODS, R
 from comparisons.suites.gap.summary import (
     COLUMNS,
     FAILURE_PENALTY,
+    OTHER_COLUMNS,
     TIME_SHIFT_S,
     summarize,
     summarize_families,
@@ -86,6 +87,12 @@ def _figure(frame: Any, out_dir: Path) -> None:
     save_figure(fig, out_dir, "gap")
 
 
+def _columns(table: str) -> str:
+    """The definitions of a table's columns, as one line of the section."""
+    return "Columns: " + "; ".join(f"`{name}` {text}"
+                                   for name, text in OTHER_COLUMNS[table].items()) + "."
+
+
 def _reference_lines(frame: Any) -> list[str]:
     instances = frame.drop_duplicates("instance")
     feasible = instances[instances["feasible"]]
@@ -142,6 +149,8 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
         "",
         table(tables["reference"]),
         "",
+        _columns("reference"),
+        "",
         "Judged against the certified reference; relative gap = (J(u) − J_ref) / |J_ref| "
         "(1 in the denominator only where J_ref = 0), violations relative to each "
         "constraint's own scale (the shared certificate's). The `(1e-6)` columns judge every "
@@ -159,9 +168,11 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
         lines += ["", f"### Feasible instances with {group}" if group == "delay rows"
                   else "### Feasible delay-free instances", "",
                   table(part.drop(columns=["group"]).sort_values("SGM time (rel.)"))]
-    lines += ["", "### Success % per family (runs)", "", table(tables["families"])]
+    lines += ["", "### Success % per family (runs)", "", table(tables["families"]), "",
+              _columns("families")]
     if len(infeasible):
-        lines += ["", "### Infeasible instances", "", table(infeasible)]
+        lines += ["", "### Infeasible instances", "", table(infeasible), "",
+                  _columns("infeasible")]
     failures = frame[(frame["success"] == False) | (frame["correct"] == False)]  # noqa: E712
     if len(failures):
         counts = failures["method"].value_counts()
@@ -170,7 +181,7 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
                   + ", ".join(f"{m} {c}" for m, c in counts.items())
                   + "); up to three per method:", "",
                   table(shown[["method", "instance", "status", "verdict", "rel_gap",
-                               "max_violation", "message"]])]
+                               "max_violation", "message"]]), "", _columns("failures")]
     links = ", ".join(f"[{base}/{stem}.md]({base}/{stem}.md)"
                       for stem in ("summary", "families", "infeasible", "reference"))
     lines += ["", f"Tables: {links}, per run [{base}/runs.csv]({base}/runs.csv); the tidy "

@@ -33,6 +33,9 @@ COLUMNS: dict[str, str] = {
     "max abs. rel. gap": "largest |J(u) − J_ref| / |J_ref| (unsigned: a point below the "
                          "reference counts by its distance too)",
     "max violation": "largest relative constraint violation of an output",
+    "median outer it., median inner it.": "the method's iterations per run (outer: "
+                                          "multiplier updates; inner: primal steps; 0 where "
+                                          "the method does not report them)",
     "median setup ms": "median set-up time (model building) as the method reports it",
     "median solve ms": "median solve time as the method reports it (no warm-up in it)",
     "warm-up s": "time spent warming the method up (compiles, first builds) in the processes "
@@ -42,6 +45,34 @@ COLUMNS: dict[str, str] = {
                    "run counted at 10 × the slowest run on its instance",
     "SGM time (rel.)": "SGM time divided by the best method of the group (1 = fastest)",
     "SGM solve (rel.)": "the same for solve time alone",
+}
+
+
+#: The columns of the other tables of the section, defined (the report prints them).
+OTHER_COLUMNS: dict[str, dict[str, str]] = {
+    "reference": {
+        "feasible instances": "instances of the family that the closed-form check finds "
+                              "feasible",
+        "certified, certified %": "of those, how many the reference certified",
+        "by METHOD": "certified by that back-end of the reference chain",
+        "not certified": "left unjudged: no back-end certified them",
+    },
+    "families": {"loop, dense, widely-scaled": "one column per family: success % of the "
+                                               "method's runs on its judged feasible "
+                                               "instances, runs in brackets"},
+    "infeasible": {
+        "reported infeasible %": "runs that answered `infeasible` (the success of a run on "
+                                 "an infeasible instance)",
+        "correct %": "runs whose claim agrees with that",
+        "median time ms": "median set-up + solve time",
+    },
+    "failures": {
+        "verdict": "our judgement of the run against the reference (solved, failed)",
+        "rel_gap": "(J(u) − J_ref) / |J_ref|, signed: below 0 the output is under the optimum, "
+                   "which only an infeasible point can reach",
+        "max_violation": "largest relative constraint violation",
+        "message": "the method's stopping reason and the certificate's verdict",
+    },
 }
 
 
