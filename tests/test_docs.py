@@ -158,3 +158,31 @@ def test_user_guide_pages_are_in_the_site_navigation(path: Path) -> None:
     pytest.importorskip("mkdocs")
     nav = (ROOT / "mkdocs.yml").read_text()
     assert f" {path.name}\n" in nav, f"{path.name} is not in mkdocs.yml's nav"
+
+
+def _defined(definitions: dict[str, str]) -> set[str]:
+    return {name for key in definitions for name in key.split(", ")}
+
+
+def test_every_column_of_the_scaling_and_network_tables_is_defined() -> None:
+    pd = pytest.importorskip("pandas")
+    from comparisons.suites import network, scaling
+
+    steps = pd.DataFrame([
+        {"n": 30, "method": method, "seed": 0, "k": k, "setup_time_s": 0.01,
+         "solve_time_s": 0.02, "iterations_outer": 3, "iterations_inner": 9, "messages": 5,
+         "status": "optimal", "cell_id": method, "warmup_time_s": 0.5}
+        for method in ("lda", "sumt") for k in (1, 2)])
+    times = scaling.time_table(steps)
+    assert set(times.columns) - {"statuses", "method"} <= _defined(scaling.TIME_COLUMNS)
+    deltas = pd.DataFrame([{"n": 30, "method": "lda", "delta_J_percent": 0.1}])
+    assert set(scaling.delta_table(deltas).columns) - {"N", "method"} <= _defined(
+        scaling.DELTA_COLUMNS)
+    cases = pd.DataFrame([
+        {"family": "scaled", "n": 30, "loss": 0.0, "radio_range": 30.0, "method": method,
+         "time_s": 1.0, "rounds": 2, "frames_sent": 10, "cpu_time_s": 0.01, "within_dt": False,
+         "extrapolated": 0, "complete": True} for method in ("lda", "clarabel")])
+    summary = network.summary_table(cases)
+    crossover = network.crossover_table(summary)
+    defined = _defined(network.COLUMNS) | {"method", "lda / centralized", "faster"}
+    assert set(summary.columns) | set(crossover.columns) <= defined
