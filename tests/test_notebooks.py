@@ -36,6 +36,13 @@ def test_promises_figures_and_links_none(path):
     assert "results/" not in sources and ".png)" not in sources
 
 
+def _written(root: Path) -> list[str]:
+    """Every file under notebooks/ and results/, with its modification time."""
+    return sorted(f"{p.relative_to(root).as_posix()} {p.stat().st_mtime_ns}"
+                  for folder in ("notebooks", "results") for p in (root / folder).rglob("*")
+                  if p.is_file() and "__pycache__" not in p.parts)
+
+
 def _outputs(notebook, kind: str) -> list[str]:
     return [o["data"][kind] for c in notebook.cells if c.cell_type == "code"
             for o in c.outputs if kind in o.get("data", {})]
@@ -51,8 +58,7 @@ def test_notebook_executes_and_embeds_what_it_promises(path, tmp_path, monkeypat
     # The kernel imports this checkout, whatever copy of the package is installed.
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(ROOT),
                                                                    os.environ.get("PYTHONPATH")])))
-    before = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "notebooks").rglob("*")
-                    if "__pycache__" not in p.parts)
+    before = _written(ROOT)
     notebook = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(path.parent)}})
@@ -70,7 +76,5 @@ def test_notebook_executes_and_embeds_what_it_promises(path, tmp_path, monkeypat
     # And the tables of the report come with them, as Markdown outputs.
     tables = [text for text in _outputs(notebook, "text/markdown") if "| --- |" in text]
     assert tables
-    # Nothing was written beside the notebooks (the output folder was given).
-    after = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "notebooks").rglob("*")
-                   if "__pycache__" not in p.parts)
-    assert after == before
+    # Nothing was written beside the notebooks or into results/ (the output folder was given).
+    assert _written(ROOT) == before
