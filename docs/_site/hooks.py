@@ -231,8 +231,9 @@ def notebook_page(path: Path, output: Path) -> tuple[str, dict[str, bytes]]:
     from nbconvert import MarkdownExporter
 
     notebook = nbformat.read(path, as_version=4)
-    path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
-    env = dict(os.environ, WSANCVX_QUICK="1", WSANCVX_OUTPUT=str(output), PYTHONPATH=path)
+    pythonpath = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    env = dict(os.environ, WSANCVX_QUICK="1", WSANCVX_OUTPUT=str(output),
+               PYTHONPATH=pythonpath)
     client = nbclient.NotebookClient(notebook, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(path.parent)}})
     client.execute(env=env)
