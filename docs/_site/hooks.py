@@ -33,8 +33,6 @@ from mkdocs.structure.files import File, Files
 
 ROOT = Path(__file__).resolve().parents[2]
 LOG = logging.getLogger("mkdocs.hooks.wsancvx")
-# The pages describe this checkout, whatever copy of the package is installed.
-sys.path.insert(0, str(ROOT))
 
 #: The main subpackages that get an API page of their own, with a one-line title.
 SUBPACKAGES = {
@@ -246,6 +244,14 @@ def notebook_page(path: Path, output: Path) -> tuple[str, dict[str, bytes]]:
 
 def _generated(config: Any, uri: str, content: str | bytes) -> File:
     return File.generated(config, uri, content=content)
+
+
+def on_config(config: Any) -> Any:
+    """The pages describe this checkout, whatever copy of the package is installed (MkDocs
+    restores ``sys.path`` after loading this file, so it is set here)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    return config
 
 
 def on_files(files: Files, config: Any) -> Files:
