@@ -71,7 +71,7 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 def _help_text(parser: argparse.ArgumentParser) -> str:
     # A fixed width, so that the page does not depend on the terminal that built it.
-    os.environ["COLUMNS"] = "100"
+    os.environ["COLUMNS"] = "80"
     return parser.format_help().rstrip()
 
 
