@@ -105,6 +105,24 @@ def run_cell(family: str, n: int, seed: int, method: str, loss: float, radio_ran
 
 
 # ------------------------------------------------------------------ analysis
+#: Every column of the two tables, defined (the section prints them).
+COLUMNS = {
+    "family, n": "scenario family and size N (n_a = n_p = N)",
+    "loss": "per-frame loss probability",
+    "radio_range": "radio range (m)",
+    "lda s, centralized s": "median network time per control step of lda and of "
+                            "gather – solve – broadcast (s)",
+    "steps": "control steps replayed on the network",
+    "median network s, max network s": "network time per control step (s), median and largest",
+    "median rounds": "synchronous rounds per step",
+    "median frames sent": "802.15.4 frames per step, resends included",
+    "median CPU ms": "the method's own computing time per step (ms)",
+    "within Δ": "share of steps whose network time fits in the control period Δ",
+    "extrapolated rounds": "inner rounds charged their mean time instead of simulated",
+    "complete": "whether every step's rounds were all delivered",
+}
+
+
 def summary_table(frame: Any) -> Any:
     """Per case and method: median network time, rounds, frames, within-Δ fraction."""
     import pandas as pd
@@ -167,6 +185,8 @@ def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
              "loop's PP(k) at the sampled steps. Δ = 0.5 s.", "",
              "### Crossover", "", markdown_table(crossover), "",
              "### Per case", "", markdown_table(summary), "",
+             "Columns: " + "; ".join(f"`{name}` {text}" for name, text in COLUMNS.items())
+             + ".", "",
              f"Tables: [{base}/summary.md]({base}/summary.md), [{base}/crossover.md]"
              f"({base}/crossover.md), per step [{base}/steps.csv]({base}/steps.csv).", "",
              f"![network time]({base}/network.png) ([PDF]({base}/network.pdf))"]
@@ -179,18 +199,20 @@ def _figure(frame: Any, out_dir: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import save_figure
+    from comparisons.report import log_axis, save_figure, value_ticks
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     nominal = frame[(frame["loss"] == 0.0) & (frame["radio_range"] == 30.0)]
+    dt = float(frame["dt"].iloc[0])
     for (family, method), part in nominal.groupby(["family", "method"]):
         by_n = part.groupby("n_a")["time_s"].median()
         left.plot(by_n.index, by_n.values, marker="o", label=f"{method} ({family})")
-    left.axhline(float(frame["dt"].iloc[0]), color="grey", ls="--", lw=0.8, label="Δ")
+    left.axhline(dt, color="grey", ls="--", lw=0.8, label=f"control period Δ = {dt:g} s")
     left.set_xscale("log")
-    left.set_yscale("log")
-    left.set_xlabel("n_a")
-    left.set_ylabel("median network time per step (s)")
+    value_ticks(left, list(nominal["n_a"].unique()))
+    log_axis(left)
+    left.set_xlabel("number of actuators n_a")
+    left.set_ylabel("median network time per control step (s)")
     left.set_title("(a) network time against n_a")
     left.legend(fontsize=7)
     small = frame[(frame["n"] == 30) & (frame["family"] == "scaled")
@@ -198,9 +220,10 @@ def _figure(frame: Any, out_dir: Path) -> None:
     for method, part in small.groupby("method"):
         by_p = part.groupby("loss")["time_s"].median()
         right.plot(by_p.index, by_p.values, marker="o", label=method)
-    right.axhline(float(frame["dt"].iloc[0]), color="grey", ls="--", lw=0.8)
-    right.set_xlabel("per-frame loss probability")
-    right.set_ylabel("median network time per step (s)")
+    right.axhline(dt, color="grey", ls="--", lw=0.8, label=f"control period Δ = {dt:g} s")
+    value_ticks(right, list(small["loss"].unique()))
+    right.set_xlabel("per-frame loss probability p")
+    right.set_ylabel("median network time per control step (s)")
     right.set_title("(b) N = 30: network time against loss")
     right.legend(fontsize=7)
     fig.tight_layout()

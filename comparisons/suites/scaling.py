@@ -98,6 +98,33 @@ def delta_j(frame: Any, baseline: str = BASELINE) -> Any:
     return merged[["n", "seed", "k", "method", "J", "J_s", "J_s0", "delta_J_percent"]]
 
 
+#: The columns of the time table, defined (the section prints them).
+TIME_COLUMNS = {
+    "N": "network size, n_a = n_p",
+    "seeds, steps": "closed loops and control steps behind the row",
+    "mean step ms": "mean set-up + solve time per control step, first step included",
+    "median re-solve ms (k>1)": "median solve time of the warm steps",
+    "first set-up ms": "set-up (model building) time of the first step",
+    "warm-up s": "time warming the controller up in its processes, outside every step",
+    "median outer it., median inner it.": "the method's iterations per step (0 where it "
+                                          "does not report them)",
+    "median messages": "messages exchanged per step (distributed methods)",
+    f"{BASELINE} / method (time)": f"{BASELINE}'s mean step time over the method's",
+}
+#: The columns of the ΔJ table, defined.
+DELTA_COLUMNS = {
+    "steps compared": f"control steps where both the method and {BASELINE} have a J",
+    "max abs ΔJ %": "largest |ΔJ(k)| = |J(k) − J_s(k)| / J_s(0) over those steps, in % "
+                    "(unsigned)",
+    "mean ΔJ %": "mean of the signed ΔJ(k), in %",
+    f"< {PAPER_DELTA_J_PERCENT:g} %": "whether max abs ΔJ % is below the paper's bound",
+}
+
+
+def _columns(definitions: dict[str, str]) -> str:
+    return "Columns: " + "; ".join(f"`{name}` {text}" for name, text in definitions.items()) + "."
+
+
 def time_table(frame: Any) -> Any:
     """Per (N, method): time per control step and its parts, iterations, messages."""
     import pandas as pd
@@ -180,7 +207,7 @@ def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import save_figure
+    from comparisons.report import integer_ticks, line_style, log_axis, save_figure, value_ticks
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     if len(deltas):
@@ -188,28 +215,34 @@ def _figure(frame: Any, deltas: Any, out_dir: Path) -> None:
         shown = lda if len(lda) else deltas[deltas["method"] == deltas["method"].iloc[0]]
         label = shown["method"].iloc[0] if len(shown) else "-"
         colours = plt.get_cmap("viridis")(np.linspace(0, 0.9, max(1, shown["n"].nunique())))
-        for colour, (n, part) in zip(colours, shown.groupby("n"), strict=False):
+        # Each size its own dashes and markers: the curves often lie on top of each other.
+        for i, (colour, (n, part)) in enumerate(zip(colours, shown.groupby("n"),
+                                                    strict=False)):
+            style = {"marker": "o", **line_style(i), "markersize": 4, "markevery": 1}
             for index, (_, run) in enumerate(part.groupby("seed")):
                 left.plot(run["k"], run["delta_J_percent"], color=colour, lw=1.2,
-                          marker="o", ms=3, label=f"N = {n}" if index == 0 else None)
+                          label=f"N = {n}" if index == 0 else None, **style)
         for bound in (PAPER_DELTA_J_PERCENT, -PAPER_DELTA_J_PERCENT):
             left.axhline(bound, color="grey", ls="--", lw=0.8)
         worst = float(shown["delta_J_percent"].abs().max()) if len(shown) else math.nan
-        left.text(0.02, 0.04, f"max |ΔJ| = {worst:.2g} %", transform=left.transAxes)
+        left.text(0.02, 0.6, f"max |ΔJ| = {worst:.2g} % over every N and k",
+                  transform=left.transAxes, fontsize=8)
         left.set_title(f"(a) ΔJ(k) of {label} against {BASELINE} (dashed: ±8 %)")
-        left.legend(fontsize=7)
+        left.legend(fontsize=7, loc="center right")
     else:
         left.set_title(f"(a) ΔJ(k): {BASELINE} not installed")
     left.set_xlabel("control step k")
-    left.set_ylabel("ΔJ(k)  (%)")
+    left.set_ylabel("ΔJ(k) = (J(k) − J_s(k)) / J_s(0) (%)")
+    integer_ticks(left.xaxis)
     per_step = (frame.assign(t=frame["setup_time_s"] + frame["solve_time_s"])
                 .groupby(["method", "n"])["t"].mean().reset_index())
     for method in [m for m in METHODS if m in set(per_step["method"])]:
         part = per_step[per_step["method"] == method]
         right.plot(part["n"], part["t"].clip(lower=1e-6), marker="o", label=method)
     right.set_xscale("log")
-    right.set_yscale("log")
-    right.set_xlabel("N = n_a = n_p")
+    value_ticks(right, list(per_step["n"]))
+    log_axis(right)
+    right.set_xlabel("network size N = n_a = n_p (actuators, POIs)")
     right.set_ylabel("mean set-up + solve time per control step (s)")
     right.set_title("(b) computing time per control step")
     right.legend(fontsize=7)
@@ -240,13 +273,14 @@ def _section(frame: Any, times: Any, summary: Any, quick: bool, out_dir: Path,
         "`warm-up s` column and never part of a step's time.",
     ]
     lines += ["", "### Fig. 8(b): time per control step", "",
-              table(times.drop(columns=["statuses"])), "",
+              table(times.drop(columns=["statuses"])), "", _columns(TIME_COLUMNS), "",
               "Statuses per (N, method): " + "; ".join(
                   f"N={n} {m}: {s}" for n, m, s in
                   zip(times["N"], times["method"], times["statuses"], strict=True)) + "."]
     if len(summary):
         lines += ["", f"### Fig. 8(a): ΔJ against {BASELINE}", "",
-                  f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary)]
+                  f"Paper: |ΔJ| < {PAPER_DELTA_J_PERCENT:g} % for LDA.", "", table(summary), "",
+                  _columns(DELTA_COLUMNS)]
         below = sorted(set(summary[summary["mean ΔJ %"] < -1.0]["method"]))
         if below:
             lines += ["", f"A ΔJ well below 0 ({', '.join(below)}) means a lower J than "

@@ -22,6 +22,7 @@ from wsancvx.cli.common import (
     add_scenario_options,
     error_line,
     one_line,
+    plain,
     positive_int,
 )
 from wsancvx.errors import WsancvxError
@@ -30,7 +31,9 @@ from wsancvx.plugins import plugins
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every sub-command."""
-    parser = Parser(prog="wsancvx", description=__doc__.splitlines()[0])
+    parser = Parser(prog="wsancvx", description=(
+        "Coordinate the sensors and actuators of a wireless sensor and actuator network: "
+        "solve PP, run the closed loop, draw the network and compare methods."))
     parser.add_argument("--version", action="version", version=f"wsancvx {wsancvx.__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
@@ -52,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(export)
     export.add_argument("--step", type=positive_int, default=1,
                         help="control step k >= 1 (default 1)")
-    export.add_argument("-o", "--output", required=True,
+    export.add_argument("-o", "--out", dest="output", metavar="FILE", required=True,
                         help="file to write (atomically): .npz is the binary v2 container")
     export.add_argument("--format", choices=("auto", "v1", "v2"), default="auto",
                         help="auto: v2 for .npz or more than 1000 POIs/actuators, else v1")
@@ -70,8 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, entry in plugins("wsancvx.commands").items():
         configure, run = entry.load()
-        summary = (run.__doc__ or "").strip().splitlines()
-        sub = subparsers.add_parser(name, help=summary[0] if summary else None)
+        summary = plain(run.__doc__ or "")
+        sub = subparsers.add_parser(name, help=summary[:1].lower() + summary[1:].rstrip(".")
+                                    if summary else None)
         configure(sub)
         sub.set_defaults(run=run)
     return parser

@@ -13,6 +13,7 @@ from comparisons.suites.gap.reference import REFERENCE_GAP, REFERENCE_METHODS, R
 from comparisons.suites.gap.summary import (
     COLUMNS,
     FAILURE_PENALTY,
+    OTHER_COLUMNS,
     TIME_SHIFT_S,
     summarize,
     summarize_families,
@@ -59,7 +60,7 @@ def _figure(frame: Any, out_dir: Path) -> None:
     with_gap = feasible[feasible["rel_gap"].notna()]
     methods = list(dict.fromkeys(frame["method"]))
     colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(2, len(methods))))
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.2))
     for i, method in enumerate(methods):
         part = with_gap[with_gap["method"] == method]
         gaps = np.maximum(part["rel_gap"].abs().to_numpy(dtype=float), 1e-17)
@@ -71,16 +72,25 @@ def _figure(frame: Any, out_dir: Path) -> None:
                       color=colours[i], marker="os^vD<>ph*X"[i % 11], label=method)
     left.set_xticks(range(len(methods)), methods, rotation=45, ha="right")
     left.set_yscale("log")
-    left.set_ylabel("|J − J_ref| / |J_ref|  (zero drawn at 1e-17)")
-    left.set_title("(a) relative gap to the certified optimum")
+    left.set_xlabel("method")
+    left.set_ylabel("|J − J_ref| / |J_ref|  (relative, no unit)")
+    left.set_title("(a) relative gap to the certified optimum (0 drawn at 1e-17)")
     right.set_xscale("log")
     right.set_yscale("log")
-    right.set_xlabel("n_a")
+    right.set_xlabel("number of actuators n_a (points spread sideways per method)")
     right.set_ylabel("set-up + solve time (s), warm-up excluded")
     right.set_title("(b) time per feasible instance")
-    right.legend(fontsize=7, ncol=2)
+    # Beside the panel, not over the points.
+    right.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="method",
+                 title_fontsize=7)
     fig.tight_layout()
     save_figure(fig, out_dir, "gap")
+
+
+def _columns(table: str) -> str:
+    """The definitions of a table's columns, as one line of the section."""
+    return "Columns: " + "; ".join(f"`{name}` {text}"
+                                   for name, text in OTHER_COLUMNS[table].items()) + "."
 
 
 def _reference_lines(frame: Any) -> list[str]:
@@ -139,6 +149,8 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
         "",
         table(tables["reference"]),
         "",
+        _columns("reference"),
+        "",
         "Judged against the certified reference; relative gap = (J(u) − J_ref) / |J_ref| "
         "(1 in the denominator only where J_ref = 0), violations relative to each "
         "constraint's own scale (the shared certificate's). The `(1e-6)` columns judge every "
@@ -156,9 +168,11 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
         lines += ["", f"### Feasible instances with {group}" if group == "delay rows"
                   else "### Feasible delay-free instances", "",
                   table(part.drop(columns=["group"]).sort_values("SGM time (rel.)"))]
-    lines += ["", "### Success % per family (runs)", "", table(tables["families"])]
+    lines += ["", "### Success % per family (runs)", "", table(tables["families"]), "",
+              _columns("families")]
     if len(infeasible):
-        lines += ["", "### Infeasible instances", "", table(infeasible)]
+        lines += ["", "### Infeasible instances", "", table(infeasible), "",
+                  _columns("infeasible")]
     failures = frame[(frame["success"] == False) | (frame["correct"] == False)]  # noqa: E712
     if len(failures):
         counts = failures["method"].value_counts()
@@ -167,7 +181,7 @@ def _section(frame: Any, tables: dict[str, Any], quick: bool, out_dir: Path) -> 
                   + ", ".join(f"{m} {c}" for m, c in counts.items())
                   + "); up to three per method:", "",
                   table(shown[["method", "instance", "status", "verdict", "rel_gap",
-                               "max_violation", "message"]])]
+                               "max_violation", "message"]]), "", _columns("failures")]
     links = ", ".join(f"[{base}/{stem}.md]({base}/{stem}.md)"
                       for stem in ("summary", "families", "infeasible", "reference"))
     lines += ["", f"Tables: {links}, per run [{base}/runs.csv]({base}/runs.csv); the tidy "
