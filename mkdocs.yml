@@ -69,12 +69,14 @@ nav:
   - User guide:
       - Architecture: architecture.md
       - Centralized methods: methods.md
+      - Against the raw solver: raw.md
       - LDA: lda.md
       - ADMM: admm.md
       - The certificate: certificate.md
       - Estimation: estimation.md
       - Simulation: simulation.md
       - Network time: network.md
+      - City scale: scale.md
       - Pictures: plots.md
       - Comparison harness: harness.md
   - Specification:
