@@ -7,8 +7,8 @@ import json
 import pickle
 
 import numpy as np
-from scipy import sparse
 import pytest
+from scipy import sparse
 
 from wsancvx.problem import DelayRows, PrimalProblem
 from wsancvx.problem.construction import relax_infeasible_rows
