@@ -66,16 +66,17 @@ class AdmmMethod(Method):
     handles_delay = True
 
     OPTIONS: ClassVar[dict[str, Option]] = {
-        "rho0": number(3.0, "scale of the initial penalties", positive, "> 0"),
-        "max_iter": integer(5000, "ADMM rounds per control step", minimum=1),
+        "rho0": number(1.0, "scale of the penalty floor (share of an output's curvature)",
+                       positive, "> 0"),
+        "max_iter": integer(20000, "ADMM rounds per control step", minimum=1),
         "tol_primal": number(1e-6, "relative primal residual gating the certificate",
                              positive, "> 0"),
         "tol_dual": number(1e-6, "relative dual residual gating the certificate",
                            positive, "> 0"),
-        "tol_gap": number(5e-7, "relative gap share per subsystem", positive, "> 0"),
+        "tol_gap": number(2.5e-7, "relative gap share per subsystem", positive, "> 0"),
         "tol_violation": number(1e-8, "relative violation per subsystem", positive, "> 0"),
         "check_every": integer(5, "fewest rounds between certificate checks", minimum=1),
-        "adapt_every": integer(25, "rounds between residual-balancing updates", minimum=1),
+        "adapt_every": integer(10, "rounds between row-penalty refreshes", minimum=1),
         "adapt_until": integer(1000, "last round that may change ρ", minimum=0),
         "relax": number(1.6, "over-relaxation factor of the block updates",
                         lambda v: 0 < v < 2, "in (0, 2)"),
@@ -92,8 +93,8 @@ class AdmmMethod(Method):
             max_iter=o["max_iter"], tol_primal=o["tol_primal"], tol_dual=o["tol_dual"],
             tol_gap=o["tol_gap"], tol_violation=o["tol_violation"],
             check_every=o["check_every"], adapt_every=o["adapt_every"],
-            adapt_until=o["adapt_until"], loss=self.channel.loss, relax=o["relax"])
-        self.rho0 = float(o["rho0"])
+            adapt_until=o["adapt_until"], loss=self.channel.loss, relax=o["relax"],
+            rho0=o["rho0"])
         self.warm = bool(o["warm"])
         self._layouts = LayoutCache()
         self._structures: set[str] = set()
@@ -110,31 +111,19 @@ class AdmmMethod(Method):
 
     def _start(self, problem: PrimalProblem, graph: Graph, warm: SolveResult | None
                ) -> AdmmState:
-        """Outputs, scaled duals and penalties to start from (previous step by POI/row)."""
+        """Outputs and row multipliers to start from (the previous step's, by row POI)."""
         u = np.zeros(problem.n_a)
         if warm is not None and warm.u is not None and len(warm.u) == problem.n_a:
             u = np.asarray(warm.u, dtype=np.float64).copy()
-        _, hi = problem.box
-        u_ref = hi  # the row penalties scale with the largest outputs (not the start)
-        rho = np.full(graph.n_blocks, 2.0 * self.rho0)
-        if len(graph.rows):
-            column = np.asarray((problem.B**2).sum(axis=0)).ravel()
-            re = graph.e_block >= graph.n_poi
-            block = graph.e_block[re] - graph.n_poi
-            scale = np.bincount(block, column[graph.e_act[re]] * u_ref[graph.e_act[re]] ** 2,
-                                minlength=len(graph.rows)) / graph.size[graph.n_poi:]
-            share = problem.delay_csr[3][graph.rows] / graph.size[graph.n_poi:]
-            rho[graph.n_poi:] = 2.0 * self.rho0 * np.maximum(scale, 1e-12) / (4.0 * share**2)
-        y = np.zeros(graph.n_blocks)
+        mu = np.zeros(len(graph.rows))
         if warm is not None:
+            # only from the given result: a solve depends on its inputs, never on what this
+            # instance solved before (the harness reuses instances)
             previous = self._previous(warm)
-            for b, key in enumerate(self._block_keys(problem, graph)):
-                # only from the given result: a solve depends on its inputs, never on
-                # what this instance solved before (the harness reuses instances)
-                hit = previous.get(key)
-                if hit is not None:  # the multiplier ρ y carries over; ρ restarts
-                    y[b] = hit[0] * hit[1] / rho[b]
-        return AdmmState(u=u, y=y, rho=rho)
+            keys = self._block_keys(problem, graph)[graph.n_poi:]
+            for r, key in enumerate(keys):
+                mu[r] = previous.get(key, (0.0, 0.0))[0]
+        return AdmmState(u=u, mu=mu)
 
     @staticmethod
     def _block_keys(problem: PrimalProblem, graph: Graph) -> list[tuple[str, int]]:

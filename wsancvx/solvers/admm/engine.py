@@ -1,26 +1,33 @@
-"""Sharing ADMM on the coupling graph, vectorised over actuators, entries and blocks.
+"""Consensus ADMM on the coupling graph: actuators own their outputs, owners their blocks.
 
-PP is split as Σ_j f_j(u_j) + Σ_p g_p(Σ_j B_pj u_j) + Σ_i h_i(Σ_j t_ij) with
+PP is split as Σ_j f_j(u_j) + Σ_b g_b(w_b):
 
 * f_j(u_j) = α Δ k_p u_j² on actuator j's box (bounds, energy row, single-actuator delay
-  rows), and t_ij >= coef_ij / u_j² for each multi-actuator row i it is in (a convex set);
-* g_p(s) = (c_p + s)² for each POI p (c = A x̂ - x*);
-* h_i(s) = 0 if s <= T_th_i - T_d, else +inf.
+  rows);
+* one block b per POI p, g_p(w) = (c_p + Σ_j B_pj w_j)² (c = A x̂ - x*), and one per
+  multi-actuator delay row i, g_i(w) = 0 if Σ_j coef_ij / w_j² <= T_th_i - T_d, else +inf;
+  w_b holds the block's copies w_bj of its members' outputs.
 
-Each block b (a POI or a multi-actuator row) has N_b members and an owner; the sharing form of
-ADMM (Boyd et al. 2011, §7.3) iterates, in scaled form with dual y_b and penalty ρ_b:
+General-form consensus ADMM (Boyd et al. 2011, §7.2) with one scaled dual y_bj and one
+penalty ρ_bj per entry (block, member) iterates:
 
-1. every actuator minimises f_j + Σ_b ρ_b/2 (x_bj - v_bj)², with x_bj = B_pj u_j for POIs and
-   x_bj = t_ij for rows, v_bj = x_bj^k + d_b^k (the one value the owner broadcast). With the
-   t_ij eliminated (t_ij = max(v_ij, coef_ij / u_j²)) this is a convex C¹ function of one
-   scalar on an interval: closed form without rows, else a bracketed Newton method;
-2. every owner averages the x_bj it received (x̄_b), updates its sharing variable
-   z̄_b = argmin g_b(N_b z̄) + N_b ρ_b/2 (z̄ - y_b - x̄_b)² (closed form for both kinds), its
-   dual y_b += x̄_b - z̄_b, balances ρ_b against its residuals (§3.4.1, relative form) and
-   broadcasts d_b = z̄_b - x̄_b - y_b with ρ_b.
+1. every actuator sets u_j = clip(Σ_b ρ_bj (w_bj - y_bj) / (2 α Δ k_p + Σ_b ρ_bj)) from the
+   two sums each owner sent it (closed form);
+2. every owner takes û_bj = α_r u_j + (1 - α_r) w_bj (over-relaxation α_r, §3.4.3) and
+   solves its block problem at v_bj = û_bj + y_bj exactly (:mod:`wsancvx.solvers.admm.kernel`:
+   closed form for a POI, a projection with one multiplier μ_i for a row), sets
+   y_bj += û_bj - w_bj and sends each member Σ ρ_bj (w_bj - y_bj) and Σ ρ_bj over the
+   blocks it owns.
 
-At a fixed point ρ_b y_b is the block's multiplier: 2 (c_p + z_p) for a POI, the delay
-multiplier λ_i >= 0 for a row, which is what the certificate shares use.
+At a fixed point u_j = w_bj and ρ_bj y_bj = ∂_j g_b: the block's multiplier is 2 s_p for a
+POI and μ_i for a row, which the certificate shares use.
+
+Penalties, in the units of the outputs' curvature: a POI entry gets ρ0 H_j / deg_j (H_j =
+2 α Δ k_p + 2 Σ_p B_pj², deg_j the blocks j is in); a row entry gets that floor plus
+κ μ_i 6 coef_ij / w_ij⁴, the row's own curvature in u_j at its current multiplier,
+refreshed every ``adapt_every`` rounds up to round ``adapt_until`` (fixed afterwards, so
+that the ADMM convergence theory applies). The rows' multipliers range over orders of
+magnitude; one penalty per row kind does not fit them all (see ``docs/admm.md``).
 
 A subsystem stops when its primal and dual residuals are below the tolerances *and* its
 certificate shares (relative gap and violation, computed from the exchanged values and
@@ -36,23 +43,17 @@ import numpy as np
 
 from wsancvx.problem import PrimalProblem
 from wsancvx.solvers.admm.graph import Graph
+from wsancvx.solvers.admm.kernel import solve_blocks
 from wsancvx.solvers.lda.ledger import COUNTERS, PHASES
 from wsancvx.typing import BoolArray, FloatArray, IntArray
 
 SETUP, INNER, OUTER = (PHASES.index(p) for p in ("setup", "inner", "outer"))
 SENT_M, SENT_F, RECV_M, RECV_F = (COUNTERS.index(c) for c in COUNTERS)
-#: Residual balancing (Boyd et al. §3.4.1): factor μ between the relative residuals that
-#: triggers a change, and the change τ of ρ.
-MU, TAU = 10.0, 2.0
-#: Newton iterations of the scalar local problems (each bracketed; converges in a few).
-NEWTON_ITER = 60
-#: Relative step (or bracket width) at which a scalar Newton solve stops.
-NEWTON_TOL = 1e-13
 TINY = 1e-300
 #: Rounds after which a subsystem checks its certificate whatever its residuals say.
 CHECK_PERIOD = 200
-#: Residual balancing keeps each ρ within this factor of its starting value.
-RHO_SPAN = 1e4
+#: Weight κ of a row's own curvature in its entries' penalties.
+ROW_CURVATURE = 10.0
 
 
 @dataclass(frozen=True)
@@ -69,20 +70,20 @@ class AdmmSettings:
     adapt_until: int
     loss: float
     relax: float = 1.0
+    rho0: float = 1.0
 
 
 @dataclass
 class AdmmState:
-    """Per-block state a run starts from and ends with."""
+    """What a run starts from: outputs and the rows' multipliers (by row block)."""
 
     u: FloatArray
-    y: FloatArray
-    rho: FloatArray
+    mu: FloatArray
 
 
 @dataclass
 class AdmmRun:
-    """What a run produces."""
+    """What a run produces (``y``: each block's multiplier; ``rho``: its mean penalty)."""
 
     u: FloatArray
     y: FloatArray
@@ -97,18 +98,18 @@ class AdmmRun:
 
 
 class Engine:
-    """One control step of sharing ADMM on ``graph``.
+    """One control step of consensus ADMM on ``graph``.
 
     Parameters
     ----------
     problem, graph
-        The instance and its coupling graph.
+        The instance and its coupling graph (entries grouped by block).
     label
         Subsystem of each actuator (LDA's layout).
     n_sub
         Number of subsystems.
     settings
-        Tolerances, caps and the loss probability.
+        Tolerances, caps, penalties and the loss probability.
     rng
         Loss draws (one generator per solve, seeded).
     """
@@ -121,106 +122,49 @@ class Engine:
         lo, hi = problem.box
         self.lo, self.hi = lo, hi
         g = graph
+        if np.any(np.diff(g.e_block) < 0):
+            raise AssertionError("graph entries must be grouped by block")
+        self.ptr = np.concatenate([[0], np.cumsum(g.size)]).astype(np.int64)
         self.block_sub = label[g.owner] if g.n_blocks else np.zeros(0, dtype=np.int64)
         self.link_sub = label[g.link_member]
-        # balancing groups: (subsystem, kind) — POIs and rows have their own ρ level
-        self.block_group = 2 * self.block_sub + (np.arange(g.n_blocks) >= g.n_poi)
         self.is_poi_e = g.e_block < g.n_poi
         self.poi_e = np.flatnonzero(self.is_poi_e)
         self.row_e = np.flatnonzero(~self.is_poi_e)
         self.c = problem.offset[g.poi]
         _, _, _, budget = problem.delay_csr
         self.budget = budget[g.rows]
-        self.row_pos = np.full(problem.n_a, -1, dtype=np.int64)
-        self.row_pos[g.in_row] = np.arange(len(g.in_row))
         self.head = np.full(n_sub, problem.n_a, dtype=np.int64)
         np.minimum.at(self.head, label, np.arange(problem.n_a))
-        self.sub_size = np.bincount(label, minlength=n_sub)
         self.counts = np.zeros((len(PHASES), len(COUNTERS), problem.n_a), dtype=np.int64)
+        n_a = problem.n_a
+        curvature = 2.0 * self.weight + 2.0 * np.bincount(
+            g.e_act[self.poi_e], g.e_coef[self.poi_e] ** 2, minlength=n_a)
+        degree = np.maximum(np.bincount(g.e_act, minlength=n_a), 1)
+        self.rho_floor = settings.rho0 * (curvature / degree)[g.e_act]
 
-    # ------------------------------------------------------------------ local problems
-    def _x_of(self, u: FloatArray, v: FloatArray) -> FloatArray:
-        """Each entry's x: B_pj u_j for POIs, t_ij = max(v_ij, coef_ij / u_j²) for rows."""
+    # ------------------------------------------------------------------ penalties, duals
+    def _rho(self, u_e: FloatArray, mu: FloatArray) -> FloatArray:
+        """Each entry's penalty: the floor, plus κ times the row's curvature in u_j."""
+        rho = self.rho_floor.copy()
+        re = self.row_e
+        if len(re):
+            w = np.maximum(u_e[re], TINY)
+            rho[re] += ROW_CURVATURE * mu[self.g.e_block[re] - self.g.n_poi] * 6.0 * \
+                self.g.e_coef[re] / w**4
+        return rho
+
+    def _duals(self, u: FloatArray, mu: FloatArray, rho: FloatArray) -> FloatArray:
+        """Scaled duals y = ∂_j g_b / ρ at u (the fixed-point relation; a warm start)."""
         g = self.g
-        x = np.empty(len(g.e_block))
-        x[self.poi_e] = g.e_coef[self.poi_e] * u[g.e_act[self.poi_e]]
-        if len(self.row_e):
-            ur = u[g.e_act[self.row_e]]
-            x[self.row_e] = np.maximum(v[self.row_e], g.e_coef[self.row_e] / ur**2)
-        return x
-
-    def _local(self, u: FloatArray, v: FloatArray, rho_e: FloatArray,
-               active: BoolArray) -> FloatArray:
-        """Every active actuator's scalar minimiser (POI terms closed form, rows Newton)."""
-        g, n_a = self.g, self.p.n_a
-        pe = self.poi_e
-        b_coef = g.e_coef[pe]
-        a: FloatArray = 2.0 * self.weight + np.bincount(g.e_act[pe], rho_e[pe] * b_coef**2,
-                                                        minlength=n_a).astype(np.float64)
-        b: FloatArray = np.bincount(g.e_act[pe], rho_e[pe] * b_coef * v[pe],
-                                    minlength=n_a).astype(np.float64)
-        new = np.clip(b / a, self.lo, self.hi)
-        if len(g.in_row):
-            new[g.in_row] = self._newton(u[g.in_row], a[g.in_row], b[g.in_row], v, rho_e)
-        return np.where(active, new, u)
-
-    def _derivatives(self, w: FloatArray, a: FloatArray, b: FloatArray, v: FloatArray,
-                     rho_e: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """φ'(w) and φ''(w) of the actuators in rows (w indexed like ``g.in_row``)."""
-        g, re = self.g, self.row_e
-        pos = self.row_pos[g.e_act[re]]
-        coef, wr = g.e_coef[re], w[pos]
-        q = np.maximum(coef / wr**2 - v[re], 0.0)
-        k = 2.0 * coef / wr**3
-        d1 = a * w - b - np.bincount(pos, rho_e[re] * q * k, minlength=len(w))
-        d2 = a + np.bincount(pos, rho_e[re] * np.where(q > 0, k * k + q * 3.0 * k / wr, 0.0),
-                             minlength=len(w))
-        return d1, d2
-
-    def _newton(self, w0: FloatArray, a: FloatArray, b: FloatArray, v: FloatArray,
-                rho_e: FloatArray) -> FloatArray:
-        """Bracketed Newton on φ' = 0 over [lo, hi] (φ convex: φ' is increasing)."""
-        idx = self.g.in_row
-        lo, hi = self.lo[idx], self.hi[idx]
-        d_lo, _ = self._derivatives(lo, a, b, v, rho_e)
-        d_hi, _ = self._derivatives(hi, a, b, v, rho_e)
-        at_lo, at_hi = d_lo >= 0, d_hi <= 0
-        left, right = lo.copy(), hi.copy()
-        w = np.clip(w0, lo, hi)
-        todo = ~(at_lo | at_hi)
-        for _ in range(NEWTON_ITER):
-            if not todo.any():
-                break
-            d1, d2 = self._derivatives(w, a, b, v, rho_e)
-            newton = d1 / d2
-            # converged before the bracket test: a step below an ulp is not "outside"
-            todo &= np.abs(newton) > NEWTON_TOL * np.abs(w)
-            left = np.where(todo & (d1 < 0), w, left)
-            right = np.where(todo & (d1 > 0), w, right)
-            step = w - newton
-            inside = (step > left) & (step < right)
-            nxt = np.where(inside, step, 0.5 * (left + right))
-            w = np.where(todo, nxt, w)
-            todo &= right - left > NEWTON_TOL * right
-        return np.where(at_lo, lo, np.where(at_hi, hi, w))
-
-    # ------------------------------------------------------------------ the owners
-    def _blocks(self, x_store: FloatArray, y: FloatArray, rho: FloatArray,
-                zprev: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """x̄, the new z̄ and the new y of every block (over-relaxed, §3.4.3, when z̄ of
-        the previous round is given)."""
-        g = self.g
-        size = np.maximum(g.size, 1).astype(np.float64)
-        xbar = np.bincount(g.e_block, x_store, minlength=g.n_blocks) / size
-        xhat = xbar  # the relaxed average enters z̄ and y only; d and residuals use x̄
-        if zprev is not None and self.s.relax != 1.0:
-            xhat = self.s.relax * xbar + (1.0 - self.s.relax) * zprev
-        w0 = y + xhat
-        zbar = np.empty(g.n_blocks)
-        n = g.n_poi
-        zbar[:n] = (rho[:n] * w0[:n] - 2.0 * self.c) / (2.0 * size[:n] + rho[:n])
-        zbar[n:] = np.minimum(w0[n:], self.budget / size[n:])
-        return xbar, zbar, w0 - zbar
+        pe, re = self.poi_e, self.row_e
+        s = self.c + np.bincount(g.e_block[pe], g.e_coef[pe] * u[g.e_act[pe]],
+                                 minlength=g.n_poi)
+        grad = np.empty(len(g.e_block))
+        grad[pe] = 2.0 * s[g.e_block[pe]] * g.e_coef[pe]
+        if len(re):
+            ur = u[g.e_act[re]]
+            grad[re] = -2.0 * mu[g.e_block[re] - g.n_poi] * g.e_coef[re] / ur**3
+        return grad / rho
 
     # ------------------------------------------------------------------ the ledger
     def _count(self, phase: int, who: IntArray, messages: IntArray | int, floats: IntArray,
@@ -311,35 +255,31 @@ class Engine:
         self._count(OUTER, members, up, up * three, heads, 1, three)
         self._count(OUTER, heads, down, down * one, members, 1, one)
 
-    def _balance(self, r_rel: FloatArray, d_rel: FloatArray, level: FloatArray,
-                 active: BoolArray) -> FloatArray:
-        """Residual balancing (Boyd et al. §3.4.1) per subsystem and block kind: its head
-        compares the largest relative primal and dual residuals of its POI blocks (and of
-        its row blocks) and scales all their ρ by τ or 1/τ (within ``RHO_SPAN``), keeping
-        their ratios; the owners report their residuals and get the factors back (counted
-        as an outer exchange)."""
-        group = self.block_group
-        worst_p = np.zeros(2 * self.n_sub)
-        worst_d = np.zeros(2 * self.n_sub)
-        np.maximum.at(worst_p, group, r_rel)
-        np.maximum.at(worst_d, group, d_rel)
-        live = np.repeat(active, 2)
-        grow = live & (worst_p > MU * worst_d) & (level < RHO_SPAN)
-        shrink = live & (worst_d > MU * worst_p) & (level > 1.0 / RHO_SPAN)
-        changed = np.flatnonzero(active)
-        if len(changed):
-            self._count_check(changed)
-        return np.where(grow, TAU, np.where(shrink, 1.0 / TAU, 1.0))
-
     # ------------------------------------------------------------------ the run
+    def _send_down(self, rho: FloatArray, w: FloatArray, y: FloatArray, e_active: BoolArray,
+                   reply: BoolArray, num_store: FloatArray, den_store: FloatArray) -> None:
+        """The owners' two sums to each member, where the message arrived (in place)."""
+        take = e_active & reply
+        num_store[take] = (rho * (w - y))[take]
+        den_store[take] = rho[take]
+
+    def _local(self, u: FloatArray, num_store: FloatArray, den_store: FloatArray,
+               active: BoolArray) -> FloatArray:
+        """Every active actuator's closed-form output."""
+        g, n_a = self.g, self.p.n_a
+        num = np.bincount(g.e_act, num_store, minlength=n_a)
+        den = 2.0 * self.weight + np.bincount(g.e_act, den_store, minlength=n_a)
+        return np.where(active, np.clip(num / den, self.lo, self.hi), u)
+
     def run(self, start: AdmmState) -> AdmmRun:
         """Iterate until every subsystem is certified or ``max_iter`` rounds."""
         g, s, n_a = self.g, self.s, self.p.n_a
         u = np.clip(start.u, self.lo, self.hi)
-        y, rho = start.y.copy(), start.rho.copy()
         isolated = np.ones(n_a, dtype=bool)
         isolated[g.e_act] = False
         u[isolated] = np.clip(0.0, self.lo, self.hi)[isolated]
+        mu = np.maximum(start.mu, 0.0).astype(np.float64)
+        s_poi = np.zeros(g.n_poi)
         done = np.bincount(self.block_sub, minlength=self.n_sub) == 0
         rounds = np.zeros(self.n_sub, dtype=np.int64)
         checks = np.zeros(self.n_sub, dtype=np.int64)
@@ -348,54 +288,50 @@ class Engine:
         last_check = np.full(self.n_sub, -s.check_every)
         gap = np.zeros(self.n_sub)
         viol = np.zeros(self.n_sub)
-        level = np.ones(2 * self.n_sub)  # ρ of each subsystem's POIs, rows / its start
-        # round 0: the owners learn the starting x and answer with d and ρ
-        x_own = self._x_of(u, np.full(len(g.e_block), -np.inf))
-        x_store = x_own.copy()
-        xbar, zbar, _ = self._blocks(x_store, y, rho)
-        d_store = (zbar - xbar - y)[g.e_block]
-        rho_store = rho[g.e_block]
+        # round 0: the members send their outputs, the owners answer with their two sums
+        w = u[g.e_act].copy()
+        rho = self._rho(w, mu)
+        y = self._duals(u, mu, rho)
+        num_store, den_store = np.zeros(len(w)), np.zeros(len(w))
         active_links = np.flatnonzero(~done[self.link_sub])
-        self._exchange(active_links, g.link_floats[active_links],
-                       2 * g.link_floats[active_links])
+        ones = np.ones(len(active_links), dtype=np.int64)
+        _, down = self._exchange(active_links, ones, 2 * ones)
+        self._send_down(rho, w, y, np.ones(len(w), dtype=bool), down[g.e_link], num_store,
+                        den_store)
+        u_view = u[g.e_act].copy()  # the owners' copies of their members' outputs
         for it in range(1, s.max_iter + 1):
             if done.all():
                 break
             act_active = ~done[self.label]
             e_active = ~done[self.block_sub[g.e_block]]
+            b_active = ~done[self.block_sub]
             active_links = np.flatnonzero(~done[self.link_sub])
             rounds[~done] += 1
-            v = x_own + d_store
-            u = self._local(u, v, rho_store, act_active)
-            x_own = np.where(e_active, self._x_of(u, v), x_own)
-            # members → owners (the owner's own entries are local), then owners → members
-            floats = g.link_floats[active_links]
-            up, down = self._exchange(active_links, floats, 2 * floats)
-            arrived = up[g.e_link]
-            x_store = np.where(e_active & arrived, x_own, x_store)
-            xbar, znew, ynew = self._blocks(x_store, y, rho, zbar)
-            b_active = ~done[self.block_sub]
-            # relative residuals (Wohlberg 2017): in the block's own units, so that blocks
-            # of different kinds can share one tolerance; y and z̄ share units (scaled form)
-            scale = np.maximum(np.maximum(np.abs(xbar), np.abs(znew)), TINY)
-            r_rel = np.abs(xbar - znew) / scale
-            d_rel = np.abs(znew - zbar) / np.maximum(scale, np.abs(ynew))
-            zbar = np.where(b_active, znew, zbar)
-            y = np.where(b_active, ynew, y)
+            u = self._local(u, num_store, den_store, act_active)
+            ones = np.ones(len(active_links), dtype=np.int64)
+            up, down = self._exchange(active_links, ones, 2 * ones)
+            take = e_active & up[g.e_link]
+            u_view[take] = u[g.e_act][take]
+            u_hat = s.relax * u_view + (1.0 - s.relax) * w
+            w_old = w.copy()
+            solve_blocks(g.n_poi, self.ptr, g.e_coef, self.c, self.budget, u_hat + y, rho,
+                         b_active, w, mu, s_poi)
+            y = np.where(e_active, y + u_hat - w, y)
+            # relative residuals, in the outputs' units: primal |u - w|, dual |Δw|
+            scale = np.maximum(np.maximum(np.abs(u_view), np.abs(w)), TINY)
+            r_rel = np.abs(u_view - w) / scale
+            d_rel = np.abs(w - w_old) / scale
             if it % s.adapt_every == 0 and it <= s.adapt_until:
-                factor = self._balance(r_rel, d_rel, level, ~done)
-                level *= factor
-                rho *= factor[self.block_group]
-                y /= factor[self.block_group]
-            reply = down[g.e_link]
-            d_new = (zbar - xbar - y)[g.e_block]
-            d_store = np.where(e_active & reply, d_new, d_store)
-            rho_store = np.where(e_active & reply, rho[g.e_block], rho_store)
+                fresh = self._rho(w, mu)
+                y = np.where(e_active, y * rho / fresh, y)
+                rho = np.where(e_active, fresh, rho)
+            self._send_down(rho, w, y, e_active, down[g.e_link], num_store, den_store)
             # residual tests per subsystem, then the certificate where they pass
+            e_sub = self.block_sub[g.e_block]
             worst_p = np.zeros(self.n_sub)
             worst_d = np.zeros(self.n_sub)
-            np.maximum.at(worst_p, self.block_sub, r_rel)
-            np.maximum.at(worst_d, self.block_sub, d_rel)
+            np.maximum.at(worst_p, e_sub, r_rel)
+            np.maximum.at(worst_d, e_sub, d_rel)
             since = it - last_check
             # residuals below the (tightened) tolerances, or a periodic check: the residuals
             # gate the certificate, they never replace it
@@ -406,7 +342,7 @@ class Engine:
                 last_check[subs] = it
                 checks[subs] += 1
                 self._count_check(subs)
-                gap_all, J_all, viol_all = self._certificate(u, rho[g.n_poi:] * y[g.n_poi:])
+                gap_all, J_all, viol_all = self._certificate(u, mu)
                 rel = gap_all / np.maximum(J_all, 1.0 / self.n_sub)
                 gap[subs], viol[subs] = rel[subs], viol_all[subs]
                 passed = (rel <= s.tol_gap) & (viol_all <= s.tol_violation) & ready
@@ -415,13 +351,14 @@ class Engine:
                 tol_p[failed] = np.maximum(tol_p[failed] / 10.0, 1e-15)
                 tol_d[failed] = np.maximum(tol_d[failed] / 10.0, 1e-15)
         if not done.all():  # the honest last word on the subsystems still running
-            gap_all, J_all, viol_all = self._certificate(u, rho[g.n_poi:] * y[g.n_poi:])
+            gap_all, J_all, viol_all = self._certificate(u, mu)
             left = ~done
             gap[left] = (gap_all / np.maximum(J_all, 1.0 / self.n_sub))[left]
             viol[left] = viol_all[left]
-        return AdmmRun(u=u, y=y, rho=rho, lam_rows=np.maximum(rho[g.n_poi:] * y[g.n_poi:], 0.0),
-                       done=done, rounds=rounds, checks=checks, gap=gap, viol=viol,
-                       counts=self.counts)
+        block_rho = np.bincount(g.e_block, rho, minlength=g.n_blocks) / np.maximum(g.size, 1)
+        return AdmmRun(u=u, y=np.concatenate([2.0 * s_poi, mu]), rho=block_rho,
+                       lam_rows=mu.copy(), done=done, rounds=rounds, checks=checks, gap=gap,
+                       viol=viol, counts=self.counts)
 
 
 __all__ = ["AdmmRun", "AdmmSettings", "AdmmState", "Engine"]
