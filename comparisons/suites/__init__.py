@@ -3,7 +3,7 @@
 Every suite is a module exposing
 
 ``NAME``
-    its name (``gap``, ``scaling``, ``network``, ``paper``);
+    its name (``gap``, ``scaling``, ``network``, ``dense``, ``paper``);
 ``cells(quick: bool) -> list[Cell]``
     the units of work (:class:`~comparisons.store.Cell`), fewer and smaller when ``quick``;
 ``finish(rows: list[dict], quick: bool, out_dir: Path) -> str``
@@ -35,6 +35,7 @@ SUITES: dict[str, str] = {
     "gap": "comparisons.suites.gap",
     "scaling": "comparisons.suites.scaling",
     "network": "comparisons.suites.network",
+    "dense": "comparisons.suites.dense",
     "paper": "comparisons.paper",
 }
 

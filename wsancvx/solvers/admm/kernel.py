@@ -28,14 +28,18 @@ from wsancvx.typing import BoolArray, FloatArray, IntArray
 #: Newton iterations: of one member's quartic, and of a row's multiplier.
 QUARTIC_ITER = 100
 MU_ITER = 200
-#: Relative step at which both Newton iterations stop.
-REL_TOL = 1e-15
+#: Relative step at which both Newton iterations stop, and the relative row residual
+#: |φ| / budget at which a row's multiplier is accepted.
+REL_TOL = 1e-14
 
 
 @njit(cache=True)
-def _member(v: float, k: float) -> tuple[float, float]:
-    """The root w > max(v, 0) of w³ (w - v) = k (k > 0) and dw/dk."""
-    w = max(v, 0.0) + k ** 0.25  # w³ (w - v) >= k here: right of the root
+def _member(v: float, k: float, guess: float) -> tuple[float, float]:
+    """The root w > max(v, 0) of w³ (w - v) = k (k > 0) and dw/dk, from ``guess`` when it
+    lies right of the root (the previous round's root usually does, or nearly)."""
+    w = guess
+    if not (w > max(v, 0.0) and w * w * w * (w - v) >= k):
+        w = max(v, 0.0) + k ** 0.25  # w³ (w - v) >= k here: right of the root
     for _ in range(QUARTIC_ITER):
         q = w * w * w * (w - v) - k
         dq = w * w * (4.0 * w - 3.0 * v)
@@ -49,11 +53,11 @@ def _member(v: float, k: float) -> tuple[float, float]:
 @njit(cache=True)
 def _row_at(mu: float, v: FloatArray, coef: FloatArray, rho: FloatArray, budget: float,
             w: FloatArray) -> tuple[float, float]:
-    """w(μ) (written to ``w``), φ(μ) and φ'(μ)."""
+    """w(μ) (written to ``w``, whose values are the starting guesses), φ(μ) and φ'(μ)."""
     phi, dphi = -budget, 0.0
     for j in range(v.shape[0]):
         scale = 2.0 * coef[j] / rho[j]
-        wj, dwdk = _member(v[j], mu * scale)
+        wj, dwdk = _member(v[j], mu * scale, w[j])
         w[j] = wj
         phi += coef[j] / (wj * wj)
         dphi -= 2.0 * coef[j] / (wj * wj * wj) * dwdk * scale
@@ -77,13 +81,15 @@ def project_row(v: FloatArray, coef: FloatArray, rho: FloatArray, budget: float,
         return 0.0
     lo, hi = 0.0, np.inf
     mu = mu0 if mu0 > 0.0 else 1.0
+    at_mu = False  # whether w holds w(μ)
     for _ in range(MU_ITER):
         phi, dphi = _row_at(mu, v, coef, rho, budget, w)
+        at_mu = True
         if phi > 0.0:
             lo = mu
         else:
             hi = mu
-        if phi == 0.0:
+        if abs(phi) <= REL_TOL * budget:
             break
         step = mu - phi / dphi
         if hi == np.inf:  # no upper end yet: Newton (φ convex-ish) or grow
@@ -92,11 +98,12 @@ def project_row(v: FloatArray, coef: FloatArray, rho: FloatArray, budget: float,
             nxt = step
         else:
             nxt = 0.5 * (lo + hi)
-        if abs(nxt - mu) <= REL_TOL * mu or (hi < np.inf and hi - lo <= REL_TOL * hi):
-            mu = nxt
+        stop = abs(nxt - mu) <= REL_TOL * mu or (hi < np.inf and hi - lo <= REL_TOL * hi)
+        mu, at_mu = nxt, False
+        if stop:
             break
-        mu = nxt
-    _row_at(mu, v, coef, rho, budget, w)
+    if not at_mu:
+        _row_at(mu, v, coef, rho, budget, w)
     return mu
 
 
