@@ -164,3 +164,56 @@ def test_cli_solve_json(tmp_path, capsys):
     assert data["method"] == "admm" and data["status"] == "optimal"
     assert data["max_violation"] <= 1e-6
     assert data["certificate"]["gap_bound"] <= 1e-6
+
+
+def test_row_projection_meets_its_optimality_conditions():
+    # the owner's exact row problem: min Σ ρ_j/2 (w_j - v_j)² s.t. Σ coef_j / w_j² <= budget
+    from wsancvx.solvers.admm.kernel import project_row
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(2, 40))
+        v = rng.uniform(-1.0, 5.0, n)
+        coef = rng.uniform(0.1, 2.0, n)
+        rho = rng.uniform(0.01, 100.0, n)
+        budget = float(rng.uniform(0.1, 3.0)) * np.sum(coef / 9.0)
+        w = np.empty(n)
+        mu = project_row(v, coef, rho, budget, 0.0, w)
+        load = np.sum(coef / w**2)
+        assert np.all(w > 0) and load <= budget * (1 + 1e-12)
+        if mu > 0:  # tight, and stationary in every member
+            assert load == pytest.approx(budget, rel=1e-12)
+            np.testing.assert_allclose(rho * (w - v), 2.0 * mu * coef / w**3, rtol=1e-9)
+        else:
+            np.testing.assert_array_equal(w, v)
+        # warm-started from its own answer it returns the same projection
+        again = np.empty(n)
+        assert project_row(v, coef, rho, budget, mu, again) == pytest.approx(mu, rel=1e-9)
+        np.testing.assert_allclose(again, w, rtol=1e-10)
+
+
+def test_dense_hundred_actuators_certify_and_agree_with_lda():
+    # the sharing form stalled here at a relative gap of 1e-3 (5000 and 10,000 rounds)
+    config = preset("paper", roi=60, r_x=8, n_a=100, n_p=100, n_s=300)
+    problem = relax_infeasible_rows(first_step_problem(build_scenario(config, 1)))[0]
+    result = make_method("admm").solve(problem)
+    assert result.status is Status.OPTIMAL, result.message
+    assert result.certificate.is_optimal() and result.max_violation <= 1e-6
+    assert result.certificate.gap_bound <= 1e-6
+    reference = make_method("lda").solve(problem)
+    assert reference.status is Status.OPTIMAL
+    assert abs(result.objective - reference.objective) <= 1e-6 * abs(reference.objective)
+
+
+def test_dense_two_hundred_inner_messages_stay_within_the_neighbourhood():
+    # one connected subsystem of 200: per round each actuator talks to its links only
+    problem = _dense(200)
+    result = make_method("admm", max_iter=30).solve(problem)
+    assert result.extras["subsystems"] == 1
+    graph = build_graph(problem)
+    degree = neighbours(graph, problem.n_a)
+    sent = np.asarray(_counts(result)["inner"]["sent_messages"])
+    per_round = sent / (result.iterations["inner"] + 1)  # and the start round
+    assert np.all(per_round <= degree)
+    assert degree.max() < problem.n_a - 1 or degree.mean() < problem.n_a - 1
+    assert result.status is Status.ITERATION_LIMIT  # 30 rounds are not enough, and it says so

@@ -86,7 +86,7 @@ _TABLE: tuple[MethodInfo, ...] = (
     MethodInfo("lda-paper", "wsancvx.solvers.lda:PaperLDAMethod", ("numpy",), "(core)", True,
                "LDA exactly as printed (Algorithm 2, one step size, ε = 0.01)"),
     MethodInfo("admm", "wsancvx.solvers.admm:AdmmMethod", ("numpy",), "(core)", True,
-               "distributed consensus ADMM (per-POI/row blocks, curvature-scaled penalties, certified)"),
+               "distributed consensus ADMM (POI/row blocks, curvature-scaled penalties)"),
 )
 
 

@@ -1,14 +1,15 @@
-"""``admm``: distributed sharing ADMM for PP, the peer LDA is compared against.
+"""``admm``: distributed consensus ADMM for PP, the peer LDA is compared against.
 
-Each actuator solves a one-dimensional local problem (its energy and bounds as a box, its
-delay terms through the rows it is in); each POI and each multi-actuator delay row is a
-block whose owner (its actuator of lowest index) keeps a sharing variable, a dual and a
-penalty ρ balanced against the block's residuals. Actuators exchange values only with the
-owners of their blocks; the ledger of :mod:`wsancvx.solvers.lda.ledger` counts every message
-(``setup``: membership once per topology; ``inner``: one ADMM round; ``outer``: certificate
-shares to the subsystem's head and its verdict). Subsystems are LDA's
-(:mod:`wsancvx.solvers.lda.layout`). See :mod:`wsancvx.solvers.admm.engine` for the
-iteration and ``docs/admm.md`` for choices and measurements.
+Each actuator updates its output in closed form on its box (bounds, energy, single-actuator
+delay rows); each POI and each multi-actuator delay row is a block whose owner (its actuator
+of lowest index) keeps copies of its members' outputs, one dual and one penalty per member,
+and solves its block problem exactly (a POI in closed form, a row as a projection with one
+multiplier). Actuators exchange values only with the owners of their blocks; the ledger of
+:mod:`wsancvx.solvers.lda.ledger` counts every message (``setup``: membership once per
+topology; ``inner``: one ADMM round; ``outer``: certificate shares to the subsystem's head
+and its verdict). Subsystems are LDA's (:mod:`wsancvx.solvers.lda.layout`). See
+:mod:`wsancvx.solvers.admm.engine` for the iteration and ``docs/admm.md`` for choices and
+measurements.
 """
 
 from __future__ import annotations
@@ -34,12 +35,13 @@ def _in_unit(value: float) -> bool:
 
 
 class AdmmMethod(Method):
-    """Sharing ADMM with residual balancing, warm starts, lossy links and a certificate.
+    """Consensus ADMM with curvature-scaled penalties, warm starts, lossy links and a
+    certificate.
 
     Parameters
     ----------
     rho0
-        Scale of the initial penalties (POIs: 2 ρ0; rows: scaled to the POI terms).
+        Scale of the penalty floor: each entry gets ρ0 times its actuator's curvature share.
     max_iter
         ADMM rounds per control step; reaching it gives ``iteration_limit``.
     tol_primal, tol_dual
@@ -51,12 +53,13 @@ class AdmmMethod(Method):
     check_every
         Fewest rounds between two certificate checks of a subsystem.
     adapt_every, adapt_until
-        Residual balancing of ρ every ``adapt_every`` rounds, up to round ``adapt_until``
-        (fixed afterwards, so that the ADMM convergence theory applies).
+        Refresh of the row entries' penalties from the rows' curvature every
+        ``adapt_every`` rounds, up to round ``adapt_until`` (fixed afterwards, so that the
+        ADMM convergence theory applies).
     relax
         Over-relaxation factor α of the block updates (Boyd et al. §3.4.3; 1: none).
     warm
-        Start from the previous step's outputs, duals and penalties (by POI and row).
+        Start from the previous step's outputs and row multipliers (by the row's POI).
     loss, seed
         Message loss probability (a lost message leaves the last received value; certificate
         messages are resent until they arrive) and the seed of its draws.
@@ -171,7 +174,9 @@ class AdmmMethod(Method):
         ledger.subsystem_size = sizes
         counts = ledger.to_dict()
         certified = bool(run.done.all())
-        gap, viol = float(run.gap.max(initial=0.0)), float(run.viol.max(initial=0.0))
+        # the largest share (may be negative where a row is violated; the message says so)
+        gap = float(run.gap.max()) if len(run.gap) else 0.0
+        viol = float(run.viol.max(initial=0.0))
         message = (f"certified by the subsystems' heads: relative gap share <= {gap:.1e}, "
                    f"violation <= {viol:.1e} in all {n_sub} subsystems" if certified else
                    f"max_iter = {self.settings.max_iter} reached in "
