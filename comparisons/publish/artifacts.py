@@ -105,6 +105,8 @@ ARTIFACTS: dict[str, Artifact] = {a.name: a for a in (
     Artifact("gap", "suite", "gap", _HARNESS),
     # Simulating every radio round at n_a = 1000 takes far longer than five minutes here.
     Artifact("network", "suite", "network", _HARNESS, mode="quick"),
+    # The full dense suite (one subsystem of 500, admm's 20,000-round steps) takes an hour.
+    Artifact("dense", "suite", "dense", _HARNESS, mode="quick"),
 )}
 
 

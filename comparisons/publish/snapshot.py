@@ -177,6 +177,14 @@ def suite_facts(suite: str, folder: Path) -> dict[str, str]:
     if suite == "network":
         facts.update(network_facts(pd.read_csv(folder / "crossover.csv"),
                                    pd.read_csv(folder / "summary.csv")))
+    if suite == "dense":
+        from comparisons.report import markdown_table
+
+        slopes = pd.read_csv(folder / "slopes.csv").iloc[0]
+        facts["lda_time_slope"] = f"{float(slopes['time']):.2f}"
+        facts["coupling_slope"] = f"{float(slopes['coupling']):.2f}"
+        facts["lda_vs_admm_table"] = markdown_table(pd.read_csv(folder / "lda_vs_admm.csv"))
+        facts["scaling_table"] = markdown_table(pd.read_csv(folder / "scaling.csv"))
     if suite == "paper":
         # one row per (controller, seed): the quoted numbers are means over the seeds
         # (REPRODUCTION.md says so next to them); the per-seed table is quoted as well

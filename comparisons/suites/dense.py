@@ -13,9 +13,10 @@ One cell is one (family, N, method): the noise-free loop PP(1), PP(2), …
 (:func:`wsancvx.simulation.noise_free.problem_sequence`, infeasible rows relaxed), each
 PP(k) solved by the method warm-started from its own previous step — 50 steps (quick: 5) up
 to N = 100, 10 (quick: 2) above, where one step of the centralized methods or of ``admm``
-takes seconds. Step 1 is the cold first step. Methods: ``lda``, ``admm``, ``lda-paper``
-(first step only: it does not converge) and the centralized ``ipopt`` and ``clarabel``
-(``clarabel`` up to N = 200: at N = 500 its compile alone takes minutes).
+takes seconds. Step 1 is the cold first step. Methods: ``lda``, ``admm`` (first step only
+above N = 100: up to 20,000 rounds a step), ``lda-paper`` (first step only, up to N = 100,
+quick: 40: it does not converge and runs its 5000 iterations) and the centralized ``ipopt``
+and ``clarabel`` (``clarabel`` up to N = 200: at N = 500 its compile alone takes minutes).
 
 Per step: status, certificate, outer and inner rounds, messages per actuator, inner
 messages per actuator per round against the actuator's coupled neighbours (the most over
@@ -77,9 +78,11 @@ def plan(quick: bool) -> list[dict[str, Any]]:
     out = []
     for family, n in cases:
         for label in METHODS:
-            if label == "clarabel" and n > 200:
+            if (label == "clarabel" and n > 200) or (
+                    label == "lda-paper" and n > (40 if quick else 100)):
                 continue
-            steps = 1 if label == "lda-paper" else loop_steps(n, quick)
+            first_only = label == "lda-paper" or (label == "admm" and n > 100)
+            steps = 1 if first_only else loop_steps(n, quick)
             out.append({"family": family, "n": n, "seed": 0, "method": label, "steps": steps})
     return out
 
@@ -232,7 +235,7 @@ def slope(x: Any, y: Any) -> float:
     return float(np.polyfit(lx, ly, 1)[0]) if len(lx) >= 2 else float("nan")
 
 
-def scaling_table(frame: Any) -> Any:
+def scaling_table(frame: Any) -> tuple[Any, dict[str, float]]:
     """Dense family: ``lda``'s first-step time, coupled pairs and their log-log slopes."""
     import pandas as pd
 
@@ -248,8 +251,8 @@ def scaling_table(frame: Any) -> Any:
 
 
 def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
-    """Write ``steps.csv``, ``methods.{csv,md}``, ``lda_vs_admm.{csv,md}``, ``scaling.md`` and
-    ``dense.{png,pdf}``; return the section."""
+    """Write ``steps.csv``, ``methods``, ``lda_vs_admm``, ``scaling`` and ``slopes`` (CSV and
+    Markdown each) and ``dense.{png,pdf}``; return the section."""
     import pandas as pd
 
     from comparisons.report import markdown_table, mode_line, write_tables
@@ -267,6 +270,7 @@ def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
     write_tables(methods, out_dir, "methods")
     write_tables(versus, out_dir, "lda_vs_admm")
     write_tables(scaling, out_dir, "scaling")
+    write_tables(pd.DataFrame([slopes]), out_dir, "slopes")
     _figure(frame, out_dir)
     base = out_dir.name
     command = "wsancvx compare --suite dense" + (" --quick" if quick else "")
