@@ -168,27 +168,39 @@ def test_cli_solve_json(tmp_path, capsys):
 
 def test_row_projection_meets_its_optimality_conditions():
     # the owner's exact row problem: min Σ ρ_j/2 (w_j - v_j)² s.t. Σ coef_j / w_j² <= budget
+    # and lo <= w <= hi (a convex problem: its KKT conditions identify the answer)
     from wsancvx.solvers.admm.kernel import project_row
 
     rng = np.random.default_rng(3)
-    for _ in range(20):
+    for case in range(40):
         n = int(rng.integers(2, 40))
         v = rng.uniform(-1.0, 5.0, n)
         coef = rng.uniform(0.1, 2.0, n)
         rho = rng.uniform(0.01, 100.0, n)
-        budget = float(rng.uniform(0.1, 3.0)) * np.sum(coef / 9.0)
+        lo = np.full(n, 0.05)
+        hi = np.full(n, np.inf) if case % 2 else rng.uniform(2.0, 6.0, n)
+        # feasible within the box (PP's pre-check guarantees it for the solver's rows)
+        budget = max(float(rng.uniform(0.1, 3.0)) * np.sum(coef / 9.0),
+                     1.05 * np.sum(coef / hi**2))
         w = np.empty(n)
-        mu = project_row(v, coef, rho, budget, 0.0, w)
+        mu = project_row(v, coef, rho, lo, hi, budget, 0.0, w)
         load = np.sum(coef / w**2)
-        assert np.all(w > 0) and load <= budget * (1 + 1e-12)
-        if mu > 0:  # tight, and stationary in every member
+        assert np.all(w >= lo) and np.all(w <= hi) and load <= budget * (1 + 1e-12)
+        # stationarity: ρ (w - v) = 2 μ coef / w³ where w is inside its box; at an end the
+        # difference pushes against it
+        stat = rho * (w - v) - 2.0 * mu * coef / w**3
+        inside = (w > lo) & (w < hi)
+        np.testing.assert_allclose(stat[inside], 0.0, atol=1e-9 * np.max(np.abs(rho * v)) + 1e-9)
+        assert np.all(stat[(w == hi) & ~inside] <= 1e-9)
+        assert np.all(stat[(w == lo) & ~inside] >= -1e-9)
+        if mu > 0:  # tight
             assert load == pytest.approx(budget, rel=1e-12)
-            np.testing.assert_allclose(rho * (w - v), 2.0 * mu * coef / w**3, rtol=1e-9)
         else:
-            np.testing.assert_array_equal(w, v)
+            np.testing.assert_array_equal(w, np.clip(v, lo, hi))
         # warm-started from its own answer it returns the same projection
         again = np.empty(n)
-        assert project_row(v, coef, rho, budget, mu, again) == pytest.approx(mu, rel=1e-9)
+        assert project_row(v, coef, rho, lo, hi, budget, mu, again) == pytest.approx(
+            mu, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(again, w, rtol=1e-10)
 
 

@@ -17,7 +17,7 @@ penalty ρ_bj per entry (block, member) iterates:
    solves its block problem at v_bj = û_bj + y_bj exactly (:mod:`wsancvx.solvers.admm.kernel`:
    closed form for a POI, a projection with one multiplier μ_i for a row), sets
    y_bj += û_bj - w_bj and sends each member Σ ρ_bj (w_bj - y_bj) and Σ ρ_bj over the
-   blocks it owns.
+   blocks it owns, with the largest copy of its output among the owner's rows.
 
 At a fixed point u_j = w_bj and ρ_bj y_bj = ∂_j g_b: the block's multiplier is 2 s_p for a
 POI and μ_i for a row, which the certificate shares use.
@@ -29,10 +29,11 @@ refreshed every ``adapt_every`` rounds up to round ``adapt_until`` (fixed afterw
 that the ADMM convergence theory applies). The rows' multipliers range over orders of
 magnitude; one penalty per row kind does not fit them all (see ``docs/admm.md``).
 
-A subsystem stops when its primal and dual residuals are below the tolerances *and* its
-certificate shares (relative gap and violation, computed from the exchanged values and
-collected at its head) pass; otherwise it tightens its residual tolerances tenfold and goes
-on, up to ``max_iter`` rounds.
+A subsystem stops when its primal and dual residuals are below the tolerances *and* the
+certificate shares of its lifted point (each output raised to the largest copy its rows
+hold, which meets every row the copies meet: relative gap and violation, computed from the
+exchanged values and collected at its head) pass; otherwise it tightens its residual
+tolerances tenfold and goes on, up to ``max_iter`` rounds.
 """
 
 from __future__ import annotations
@@ -141,6 +142,8 @@ class Engine:
             g.e_act[self.poi_e], g.e_coef[self.poi_e] ** 2, minlength=n_a)
         degree = np.maximum(np.bincount(g.e_act, minlength=n_a), 1)
         self.rho_floor = settings.rho0 * (curvature / degree)[g.e_act]
+        # the rows' owners keep their copies in the members' boxes (lo > 0 by PP's check)
+        self.lo_e, self.hi_e = lo[g.e_act], hi[g.e_act]
 
     # ------------------------------------------------------------------ penalties, duals
     def _rho(self, u_e: FloatArray, mu: FloatArray) -> FloatArray:
@@ -271,6 +274,17 @@ class Engine:
         den = 2.0 * self.weight + np.bincount(g.e_act, den_store, minlength=n_a)
         return np.where(active, np.clip(num / den, self.lo, self.hi), u)
 
+    def _lifted(self, u: FloatArray, w: FloatArray) -> FloatArray:
+        """Each actuator's output raised to the largest copy of it its rows hold (within its
+        box): every row's load is then at most that of its projection, so the point meets
+        every multi-actuator row that the owners' copies meet (the delay terms fall in u).
+        The owners send that copy with their sums (the third float of a down message)."""
+        lifted = u.copy()
+        re = self.row_e
+        if len(re):
+            np.maximum.at(lifted, self.g.e_act[re], w[re])
+        return np.minimum(lifted, self.hi)
+
     def run(self, start: AdmmState) -> AdmmRun:
         """Iterate until every subsystem is certified or ``max_iter`` rounds."""
         g, s, n_a = self.g, self.s, self.p.n_a
@@ -295,7 +309,7 @@ class Engine:
         num_store, den_store = np.zeros(len(w)), np.zeros(len(w))
         active_links = np.flatnonzero(~done[self.link_sub])
         ones = np.ones(len(active_links), dtype=np.int64)
-        _, down = self._exchange(active_links, ones, 2 * ones)
+        _, down = self._exchange(active_links, ones, 3 * ones)
         self._send_down(rho, w, y, np.ones(len(w), dtype=bool), down[g.e_link], num_store,
                         den_store)
         u_view = u[g.e_act].copy()  # the owners' copies of their members' outputs
@@ -309,13 +323,13 @@ class Engine:
             rounds[~done] += 1
             u = self._local(u, num_store, den_store, act_active)
             ones = np.ones(len(active_links), dtype=np.int64)
-            up, down = self._exchange(active_links, ones, 2 * ones)
+            up, down = self._exchange(active_links, ones, 3 * ones)
             take = e_active & up[g.e_link]
             u_view[take] = u[g.e_act][take]
             u_hat = s.relax * u_view + (1.0 - s.relax) * w
             w_old = w.copy()
             solve_blocks(g.n_poi, self.ptr, g.e_coef, self.c, self.budget, u_hat + y, rho,
-                         b_active, w, mu, s_poi)
+                         self.lo_e, self.hi_e, b_active, w, mu, s_poi)
             y = np.where(e_active, y + u_hat - w, y)
             # relative residuals, in the outputs' units: primal |u - w|, dual |Δw|
             scale = np.maximum(np.maximum(np.abs(u_view), np.abs(w)), TINY)
@@ -342,11 +356,15 @@ class Engine:
                 last_check[subs] = it
                 checks[subs] += 1
                 self._count_check(subs)
-                gap_all, J_all, viol_all = self._certificate(u, mu)
+                # the certificate of the lifted point, which meets the rows the copies meet
+                candidate = np.where(act_active, self._lifted(u, w), u)
+                gap_all, J_all, viol_all = self._certificate(candidate, mu)
                 rel = gap_all / np.maximum(J_all, 1.0 / self.n_sub)
                 gap[subs], viol[subs] = rel[subs], viol_all[subs]
                 passed = (rel <= s.tol_gap) & (viol_all <= s.tol_violation) & ready
                 done |= passed
+                certified = passed[self.label]
+                u = np.where(certified, candidate, u)
                 failed = ready & ~passed
                 tol_p[failed] = np.maximum(tol_p[failed] / 10.0, 1e-15)
                 tol_d[failed] = np.maximum(tol_d[failed] / 10.0, 1e-15)

@@ -7,9 +7,10 @@ penalty ρ_bj, and solves its block problem exactly:
   s = c_p + B_p'w the optimal residual, s = (c_p + B_p'v) / (1 + 2 Σ_j B_pj² / ρ_j) and
   w_j = v_j - 2 s B_pj / ρ_j;
 * delay row i: the projection min Σ_j ρ_j/2 (w_j - v_j)² subject to
-  Σ_j coef_ij / w_j² <= budget_i (w > 0). If v is feasible, w = v and μ = 0; otherwise the
-  row's multiplier μ > 0 solves φ(μ) = Σ_j coef_ij / w_j(μ)² - budget_i = 0, where w_j(μ) is
-  the root above max(v_j, 0) of ρ_j w³ (w - v_j) = 2 μ coef_ij (stationarity in w_j); φ is
+  Σ_j coef_ij / w_j² <= budget_i and the members' boxes lo_j <= w_j <= hi_j (lo > 0). If
+  w = clip(v) is feasible, μ = 0; otherwise the row's multiplier μ > 0 solves
+  φ(μ) = Σ_j coef_ij / w_j(μ)² - budget_i = 0, where w_j(μ) is the root above max(v_j, 0) of
+  ρ_j w³ (w - v_j) = 2 μ coef_ij (stationarity in w_j), clipped to the box; φ is
   decreasing, and μ is found by Newton's method safeguarded by a bracket, warm-started from
   the previous round's μ. Each w_j(μ) is a Newton iteration from the right of the root,
   where the quartic is convex and increasing (monotone convergence).
@@ -51,66 +52,74 @@ def _member(v: float, k: float, guess: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def _row_at(mu: float, v: FloatArray, coef: FloatArray, rho: FloatArray, budget: float,
-            w: FloatArray) -> tuple[float, float]:
-    """w(μ) (written to ``w``, whose values are the starting guesses), φ(μ) and φ'(μ)."""
+def _row_at(mu: float, v: FloatArray, coef: FloatArray, rho: FloatArray, lo: FloatArray,
+            hi: FloatArray, budget: float, w: FloatArray) -> tuple[float, float]:
+    """w(μ) (written to ``w``, whose values are the starting guesses), φ(μ) and φ'(μ).
+
+    A member's problem at fixed μ is convex on its box, so its solution is the clipped
+    root (and does not move with μ where clipped)."""
     phi, dphi = -budget, 0.0
     for j in range(v.shape[0]):
         scale = 2.0 * coef[j] / rho[j]
-        wj, dwdk = _member(v[j], mu * scale, w[j])
+        root, dwdk = _member(v[j], mu * scale, w[j])
+        wj = min(max(root, lo[j]), hi[j])
         w[j] = wj
         phi += coef[j] / (wj * wj)
-        dphi -= 2.0 * coef[j] / (wj * wj * wj) * dwdk * scale
+        if wj == root:
+            dphi -= 2.0 * coef[j] / (wj * wj * wj) * dwdk * scale
     return phi, dphi
 
 
 @njit(cache=True)
-def project_row(v: FloatArray, coef: FloatArray, rho: FloatArray, budget: float,
-                mu0: float, w: FloatArray) -> float:
-    """The projection of v onto one delay row (written to ``w``); returns its multiplier."""
+def project_row(v: FloatArray, coef: FloatArray, rho: FloatArray, lo: FloatArray,
+                hi: FloatArray, budget: float, mu0: float, w: FloatArray) -> float:
+    """The projection of v onto one delay row within the members' boxes [lo, hi] (lo > 0),
+    written to ``w``; returns the row's multiplier."""
     n = v.shape[0]
-    feasible = True
     load = 0.0
     for j in range(n):
-        if v[j] <= 0.0:
-            feasible = False
-            break
-        load += coef[j] / (v[j] * v[j])
-    if feasible and load <= budget:
-        w[:] = v
+        w[j] = min(max(v[j], lo[j]), hi[j])
+        load += coef[j] / (w[j] * w[j])
+    if load <= budget:
         return 0.0
-    lo, hi = 0.0, np.inf
+    # the load at the upper ends is the least the row can carry (PP's pre-check has made
+    # sure that it meets the budget)
+    low, high = 0.0, np.inf  # the bracket of μ
     mu = mu0 if mu0 > 0.0 else 1.0
     at_mu = False  # whether w holds w(μ)
     for _ in range(MU_ITER):
-        phi, dphi = _row_at(mu, v, coef, rho, budget, w)
+        phi, dphi = _row_at(mu, v, coef, rho, lo, hi, budget, w)
         at_mu = True
         if phi > 0.0:
-            lo = mu
+            low = mu
         else:
-            hi = mu
+            high = mu
         if abs(phi) <= REL_TOL * budget:
             break
-        step = mu - phi / dphi
-        if hi == np.inf:  # no upper end yet: Newton (φ convex-ish) or grow
+        if mu > 1e250:
+            break  # every member at its upper end and still over budget: nothing to gain
+        step = mu - phi / dphi if dphi < 0.0 else np.inf  # every member clipped: bisect
+        if high == np.inf:  # no upper end yet: Newton (φ convex-ish) or grow
             nxt = min(max(step, 2.0 * mu), 1e3 * mu)
-        elif lo < step < hi:
+        elif low < step < high:
             nxt = step
         else:
-            nxt = 0.5 * (lo + hi)
-        stop = abs(nxt - mu) <= REL_TOL * mu or (hi < np.inf and hi - lo <= REL_TOL * hi)
+            nxt = 0.5 * (low + high)
+        stop = abs(nxt - mu) <= REL_TOL * mu or (
+            high < np.inf and high - low <= REL_TOL * high)
         mu, at_mu = nxt, False
         if stop:
             break
     if not at_mu:
-        _row_at(mu, v, coef, rho, budget, w)
+        _row_at(mu, v, coef, rho, lo, hi, budget, w)
     return mu
 
 
 @njit(cache=True)
 def solve_blocks(n_poi: int, ptr: IntArray, coef: FloatArray, c: FloatArray,
-                 budget: FloatArray, v: FloatArray, rho: FloatArray, active: BoolArray,
-                 w: FloatArray, mu: FloatArray, s_poi: FloatArray) -> None:
+                 budget: FloatArray, v: FloatArray, rho: FloatArray, lo: FloatArray,
+                 hi: FloatArray, active: BoolArray, w: FloatArray, mu: FloatArray,
+                 s_poi: FloatArray) -> None:
     """Every active block's problem (entries ``ptr[b]:ptr[b+1]`` of block b, in place)."""
     for b in range(ptr.shape[0] - 1):
         if not active[b]:
@@ -127,7 +136,8 @@ def solve_blocks(n_poi: int, ptr: IntArray, coef: FloatArray, c: FloatArray,
                 w[t] = v[t] - 2.0 * s * coef[t] / rho[t]
         else:
             r = b - n_poi
-            mu[r] = project_row(v[a:e], coef[a:e], rho[a:e], budget[r], mu[r], w[a:e])
+            mu[r] = project_row(v[a:e], coef[a:e], rho[a:e], lo[a:e], hi[a:e], budget[r],
+                                mu[r], w[a:e])
 
 
 __all__ = ["project_row", "solve_blocks"]
