@@ -19,9 +19,11 @@ quick: 40: it does not converge and runs its 5000 iterations) and the centralize
 and ``clarabel`` (``clarabel`` up to N = 200: at N = 500 its compile alone takes minutes).
 
 Per step: status, certificate, outer and inner rounds, messages per actuator, inner
-messages per actuator per round against the actuator's coupled neighbours (the most over
-the actuators of their ratio), the busiest node's received floats (the head's or an owner's
-load), the head's Newton-system size (``lda``: n_λ rows; its dual step is dense in them),
+messages per actuator per round against the actuator's coupled neighbours in B (the most
+over the actuators of their ratio; ``admm``'s links also join the members of a delay row,
+and its count includes the start round), the busiest node's received floats (the head's or
+an owner's load), the multi-actuator delay rows (``lda``'s head solves a dense system in
+them and in the free outputs each dual step),
 serial time (set-up + solve) and, at step 1, the network time of the step on the 802.15.4
 model (:class:`wsancvx.simulation.network_time.NetworkTimer`, reliable rounds, at most
 ``INNER_SAMPLE`` inner rounds simulated and the others charged their mean time;
@@ -124,8 +126,7 @@ def _ledger_columns(extras: dict[str, Any], neighbours: Any) -> dict[str, Any]:
             "inner_msgs_per_round_max": float(inner.max(initial=0.0)),
             "inner_over_neighbours_max": float((inner / coupled).max(initial=0.0)),
             "neighbours_max": int(neighbours.max(initial=0)),
-            "busiest_received_floats": float(np.max(received, initial=0.0)),
-            "head_rows": int(ledger.get("n_lambda", 0) or 0)}
+            "busiest_received_floats": float(np.max(received, initial=0.0))}
 
 
 def run_cell(family: str, n: int, seed: int, method: str, steps: int) -> list[Row]:
@@ -160,6 +161,7 @@ def run_cell(family: str, n: int, seed: int, method: str, steps: int) -> list[Ro
             "inner": (result.iterations or {}).get("inner", 0),
             "serial_s": result.setup_time_s + result.solve_time_s,
             "coupled_pairs": int(neighbours.sum()) // 2,
+            "multi_rows": int(np.count_nonzero(np.diff(problem.delay_csr[0]) > 1)),
             **_ledger_columns(result.extras, neighbours)}
         row["network_s"] = float("nan")
         if k in NETWORK_STEPS and name != "admm":
@@ -198,7 +200,7 @@ def method_table(frame: Any) -> Any:
                 "inner_over_neighbours_max", pd.Series(dtype=float)).max(),
             "busiest node floats (median)": part.get("busiest_received_floats",
                                                      pd.Series(dtype=float)).median(),
-            "head n_λ": part.get("head_rows", pd.Series(dtype=float)).max(),
+            "multi-actuator rows": part["multi_rows"].max(),
         })
     return pd.DataFrame.from_records(records)
 

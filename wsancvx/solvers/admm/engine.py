@@ -349,8 +349,11 @@ class Engine:
             since = it - last_check
             # residuals below the (tightened) tolerances, or a periodic check: the residuals
             # gate the certificate, they never replace it
+            # (the first check comes after check_every rounds in any case: a warm start
+            # at the optimum certifies there)
             ready = ~done & (since >= s.check_every) & (
-                ((worst_p <= tol_p) & (worst_d <= tol_d)) | (since >= CHECK_PERIOD))
+                ((worst_p <= tol_p) & (worst_d <= tol_d)) | (since >= CHECK_PERIOD)
+                | (checks == 0))
             if ready.any():
                 subs = np.flatnonzero(ready)
                 last_check[subs] = it
