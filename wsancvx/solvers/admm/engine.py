@@ -372,10 +372,19 @@ class Engine:
                 tol_p[failed] = np.maximum(tol_p[failed] / 10.0, 1e-15)
                 tol_d[failed] = np.maximum(tol_d[failed] / 10.0, 1e-15)
         if not done.all():  # the honest last word on the subsystems still running
-            gap_all, J_all, viol_all = self._certificate(u, mu)
             left = ~done
-            gap[left] = (gap_all / np.maximum(J_all, 1.0 / self.n_sub))[left]
-            viol[left] = viol_all[left]
+            # of the outputs and their lifted point, each subsystem returns the one whose
+            # certificate shares (gap + violation) are smaller
+            shares = []
+            for point in (u, np.where(left[self.label], self._lifted(u, w), u)):
+                gap_all, J_all, viol_all = self._certificate(point, mu)
+                rel = gap_all / np.maximum(J_all, 1.0 / self.n_sub)
+                shares.append((point, rel, viol_all))
+            (_, rel_u, viol_u), (lifted, rel_l, viol_l) = shares
+            better = left & (np.maximum(rel_l, 0.0) + viol_l < np.maximum(rel_u, 0.0) + viol_u)
+            u = np.where(better[self.label], lifted, u)
+            gap[left] = np.where(better, rel_l, rel_u)[left]
+            viol[left] = np.where(better, viol_l, viol_u)[left]
         block_rho = np.bincount(g.e_block, rho, minlength=g.n_blocks) / np.maximum(g.size, 1)
         return AdmmRun(u=u, y=np.concatenate([2.0 * s_poi, mu]), rho=block_rho,
                        lam_rows=mu.copy(), done=done, rounds=rounds, checks=checks, gap=gap,
