@@ -1,12 +1,13 @@
 """The coupling graph of ``admm``: blocks (POIs and multi-actuator delay rows) and their links.
 
-A *block* is one coupling constraint of the sharing formulation: a POI p with at least one
+A *block* is one coupling constraint of the consensus formulation: a POI p with at least one
 actuator (its sum z_p = Σ_j B_pj u_j enters the control error) or a delay row i with two or
 more actuators (its sum Σ_j coef_ij / u_j² must stay within the row's budget). Each block is
-*owned* by its member of lowest index, which keeps the block's sharing variable, dual and
-penalty; the other members exchange values with the owner only. An *entry* is one
-(block, member) pair; a *link* is one (member, owner) pair with member ≠ owner, and carries
-the values of every block of that owner the member is in, as one message each way.
+*owned* by its member of lowest index, which keeps the block's copies of its members'
+outputs, their duals and penalties; the other members exchange values with the owner only.
+An *entry* is one (block, member) pair; a *link* is one (member, owner) pair with
+member ≠ owner, and carries the values of every block of that owner the member is in, as one
+message each way.
 
 Single-actuator delay rows are local bounds (:attr:`PrimalProblem.box`) and need no block.
 """
