@@ -14,7 +14,7 @@ One cell is one (family, N, method): the noise-free loop PP(1), PP(2), …
 PP(k) solved by the method warm-started from its own previous step — 50 steps (quick: 5) up
 to N = 100, 10 (quick: 2) above, where one step of the centralized methods or of ``admm``
 takes seconds. Step 1 is the cold first step. Methods: ``lda``, ``admm`` (first step only
-above N = 100: up to 20,000 rounds a step), ``lda-paper`` (first step only, up to N = 100,
+above N = 100: up to 50,000 rounds a step), ``lda-paper`` (first step only, up to N = 100,
 quick: 40: it does not converge and runs its 5000 iterations) and the centralized ``ipopt``
 and ``clarabel`` (``clarabel`` up to N = 200: at N = 500 its compile alone takes minutes).
 

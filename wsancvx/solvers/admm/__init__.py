@@ -71,7 +71,7 @@ class AdmmMethod(Method):
     OPTIONS: ClassVar[dict[str, Option]] = {
         "rho0": number(1.0, "scale of the penalty floor (share of an output's curvature)",
                        positive, "> 0"),
-        "max_iter": integer(20000, "ADMM rounds per control step", minimum=1),
+        "max_iter": integer(50000, "ADMM rounds per control step", minimum=1),
         "tol_primal": number(1e-6, "relative primal residual gating the certificate",
                              positive, "> 0"),
         "tol_dual": number(1e-6, "relative dual residual gating the certificate",
