@@ -279,8 +279,6 @@ KNOWN_MISSES: dict[tuple[str, str], str] = {
        for m in ("ipopt", "qp-clarabel", "piqp", "clarabel-direct", "sumt")},
     **{(edge, "lda-paper"): _LDA_PAPER for edge in VALID_EDGES
        if edge != "u_min-equals-u_max"},
-    **{(edge, "admm"): "admm reaches max_iter = 5000 on the base 2-POI instance (gap 0.46)"
-       for edge in ("meta-unicode", "integers-for-floats")},
 }
 EDGE_RUNS = [pytest.param(edge, method, id=f"{edge}-{method}",
                           marks=[pytest.mark.xfail(strict=True,

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import sparse
 
 from comparisons.store import Cell, Row
 
@@ -106,9 +107,12 @@ def _scenario(family: str, n: int, seed: int) -> Any:
 
 def coupled_neighbours(B: Any) -> Any:
     """Each actuator's number of coupled neighbours: the actuators it shares a POI with."""
-    gram = np.asarray(B.T @ B) != 0
-    np.fill_diagonal(gram, False)
-    return gram.sum(axis=1)
+    pattern = sparse.csr_array(B, copy=True)
+    pattern.data[:] = 1.0
+    gram = sparse.csr_array(pattern.T @ pattern)
+    gram.setdiag(0)
+    gram.eliminate_zeros()
+    return np.diff(gram.indptr)
 
 
 def _ledger_columns(extras: dict[str, Any], neighbours: Any) -> dict[str, Any]:
