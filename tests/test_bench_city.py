@@ -44,3 +44,24 @@ def test_quick_run_writes_tables_facts_and_figure(tmp_path: Path) -> None:
     assert md.with_suffix(".png").stat().st_size > 10_000
     table = city.table({"lda": {30: {"skipped": "over the time cap (1 s)"}}}, "lda")
     assert "over the time cap" in table
+
+
+def test_city_suite_cells_rows_and_section(tmp_path: Path) -> None:
+    from comparisons.suites import SUITES, load_suite
+    from comparisons.suites import city as suite
+
+    assert "city" in SUITES and load_suite("city") is suite
+    assert [c.args["n"] for c in suite.cells(True)] == list(suite.QUICK_SIZES)
+    assert max(c.args["n"] for c in suite.cells(False)) == 100_000
+    rows = [{"n": n, "stage": "lda", "steps": 10,
+             "result": {"cold_s": 0.5, "warm_s": 1e-5 * n, "status": "optimal", "rss_mb": 100.0}}
+            for n in (300, 1000, 3000)]
+    rows.append({"n": 3000, "stage": "clarabel", "steps": 10,
+                 "result": {"skipped": "over the memory cap (8.0 GB)"}})
+    results = suite.results_of(rows)
+    assert results["lda"][1000]["warm_s"] == pytest.approx(1e-2)
+    section = suite.finish(rows, True, tmp_path / "city")
+    assert section.startswith("## city")
+    assert "| lda warm step | 1 |" in section  # the fitted slope of warm_s = 1e-5 n
+    assert "n = 3000: over the memory cap" in section
+    assert (tmp_path / "city" / "city.png").stat().st_size > 10_000

@@ -245,33 +245,47 @@ def run_stage(stage: str, n: int, path: Path, steps: int, time_cap: float,
     return out
 
 
+def measure_size(n: int, folder: Path, steps: int, time_cap: float, mem_cap_mb: float,
+                 limits: dict[str, int], stopped: dict[str, str] | None = None
+                 ) -> dict[str, Any]:
+    """Every stage at one size n (instance file under ``folder``): stage -> result.
+
+    ``stopped`` (stage -> why) names stages already stopped at a smaller size; a stage that
+    stops here is added to it, so a caller looping over sizes does not retry it.
+    """
+    stopped = {} if stopped is None else stopped
+    path = folder / f"pp_{n}{_instance_suffix(folder)}"
+    out: dict[str, Any] = {}
+    for stage in STAGES:
+        if n > limits.get(stage, math.inf):
+            continue
+        if stage in stopped or (stage not in ("build", "instance", "loop")
+                                and not path.exists()):
+            out[stage] = {"skipped": stopped.get(stage, "no instance file")}
+            continue
+        result = run_stage(stage, n, path, steps, time_cap, mem_cap_mb)
+        out[stage] = result
+        print(f"n = {n:>6} {stage:<9} " + (result["skipped"] if "skipped" in result else
+              ", ".join(f"{k} {_fmt(v)}" for k, v in result.items())), file=sys.stderr)
+        if "skipped" in result:
+            stopped[stage] = f"stopped at n = {n}: {result['skipped']}"
+    path.unlink(missing_ok=True)
+    return out
+
+
 def measure(sizes: list[int], steps: int, time_cap: float, mem_cap_mb: float,
             loop_max: int, dask_max: int, central_max: int) -> dict[str, dict[int, Any]]:
-    """Every stage at every size, stage by stage in size order (a stage that stops at n is
-    not run at larger n)."""
+    """Every stage at every size, in size order (a stage that stops at n is not run at
+    larger n)."""
     limits = {"loop": loop_max, "dask": dask_max, "clarabel": central_max,
               "ipopt": central_max}
     results: dict[str, dict[int, Any]] = {stage: {} for stage in STAGES}
     stopped: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="bench_city_") as tmp:
-        folder = Path(tmp)
-        suffix = _instance_suffix(folder)
         for n in sizes:
-            path = folder / f"pp_{n}{suffix}"
-            for stage in STAGES:
-                if n > limits.get(stage, math.inf):
-                    continue
-                if stage in stopped or (stage != "build" and stage != "instance"
-                                        and stage != "loop" and not path.exists()):
-                    results[stage][n] = {"skipped": stopped.get(stage, "no instance file")}
-                    continue
-                out = run_stage(stage, n, path, steps, time_cap, mem_cap_mb)
-                results[stage][n] = out
-                print(f"n = {n:>6} {stage:<9} " + (out["skipped"] if "skipped" in out else
-                      ", ".join(f"{k} {_fmt(v)}" for k, v in out.items())), file=sys.stderr)
-                if "skipped" in out:
-                    stopped[stage] = f"stopped at n = {n}: {out['skipped']}"
-            path.unlink(missing_ok=True)
+            at_n = measure_size(n, Path(tmp), steps, time_cap, mem_cap_mb, limits, stopped)
+            for stage, result in at_n.items():
+                results[stage][n] = result
     return results
 
 

@@ -36,6 +36,7 @@ SUITES: dict[str, str] = {
     "scaling": "comparisons.suites.scaling",
     "network": "comparisons.suites.network",
     "dense": "comparisons.suites.dense",
+    "city": "comparisons.suites.city",
     "paper": "comparisons.paper",
 }
 
