@@ -406,12 +406,12 @@ def main(argv: list[str] | None = None) -> None:
                         help="n = 30, 100, 300 only, a 10-step loop, 120 s caps")
     parser.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N")
     parser.add_argument("--time-cap", type=float, default=None, metavar="S",
-                        help="seconds per stage and size (default 600, quick 120)")
+                        help="seconds per stage and size (default 300, quick 120)")
     parser.add_argument("--mem-cap", type=float, default=8.0, metavar="GB",
                         help="peak RSS per stage and size (default 8 GB)")
     parser.add_argument("--loop-max", type=int, default=10_000)
     parser.add_argument("--dask-max", type=int, default=10_000)
-    parser.add_argument("--central-max", type=int, default=100_000,
+    parser.add_argument("--central-max", type=int, default=30_000,
                         help="largest n tried for Clarabel and Ipopt")
     parser.add_argument("--out", default=None, help="another Markdown path to write")
     parser.add_argument("--child", choices=STAGES, help=argparse.SUPPRESS)
@@ -424,7 +424,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     sizes = sorted(args.sizes or (QUICK_SIZES if args.quick else FULL_SIZES))
     steps = 10 if args.quick else 50
-    time_cap = args.time_cap or (120.0 if args.quick else 600.0)
+    time_cap = args.time_cap or (120.0 if args.quick else 300.0)
     results = measure(sizes, steps, time_cap, args.mem_cap * 1024, args.loop_max,
                       args.dask_max, args.central_max)
     from comparisons.publish.artifacts import for_module
