@@ -90,9 +90,12 @@ nav:
           - Gap suite: generated/gap.md
           - Scaling (Fig. 8): generated/scaling.md
           - Network time: generated/network.md
+          - Dense subsystems: generated/dense.md
           - bench_lda: generated/bench_lda.md
           - bench_lda_dense: generated/bench_lda_dense.md
           - bench_admm: generated/bench_admm.md
+          - bench_raw: generated/bench_raw.md
+          - bench_city: generated/bench_city.md
           - bench_methods: generated/bench_methods.md
           - bench_centralized: generated/bench_centralized.md
           - bench_estimation: generated/bench_estimation.md
