@@ -64,7 +64,9 @@ def take(artifact: Artifact, quick: bool, results: Path = RESULTS,
         stamp, facts = read_facts(json_path)
         if read_markdown_stamp(md_path) != stamp:
             raise StampError(f"{md_path} and {json_path} are from different runs")
-        markdown = md_path.read_text()
+        folder = md_path.parent
+        markdown = _PNG.sub(lambda m: m[0].replace(
+            m[1], f"{FIGURES}/{artifact.name}/{Path(m[1]).name}"), md_path.read_text())
     else:
         folder = suite_folder(results, artifact.target, quick)
         section_path = folder / "section.md"
@@ -87,14 +89,13 @@ def take(artifact: Artifact, quick: bool, results: Path = RESULTS,
         raise StampError(f"not taking {artifact.name} into the snapshot: " + "; ".join(problems))
     md_out, json_out = artifact.snapshot(snapshot)
     md_out.parent.mkdir(parents=True, exist_ok=True)
-    if artifact.kind != "bench":
-        _take_figures(markdown, folder, snapshot / FIGURES / artifact.name)
+    _take_figures(markdown, folder, snapshot / FIGURES / artifact.name)
     md_out.write_text(markdown)
     json_out.write_text(facts_json(stamp, facts))
     return stamp
 
 
-#: The snapshot's folder of figures: one sub-folder per suite artifact, its PNGs as drawn.
+#: The snapshot's folder of figures: one sub-folder per artifact, its PNGs as drawn.
 FIGURES = "figures"
 _PNG = re.compile(r"!\[[^\]]*\]\((?!https?:|\.\./)([^)\s]+\.png)\)")
 
