@@ -395,6 +395,211 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: f
     return np.maximum(d, lb)
 
 
+# ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
+# The system is (M + diag(reg)) d = rhs with M = J_F H_FF⁻¹ J_F' (``_model``), under d >= -λ.
+# Every product goes through the sparse structure: J_F' v and J_F w through the non-zeros of
+# the rows (CSR of jac on the free outputs), H_FF z through each output's neighbour lists
+# (the off-diagonal non-zeros of P), so one CG iteration costs O(nnz of the rows + nnz of P
+# times the inner iterations), never the cube of the subsystem.
+
+
+@njit(cache=True)
+def _free_rows(jac: FloatArray, free: NDArray[np.bool_]
+               ) -> tuple[IntArray, IntArray, FloatArray]:
+    """The non-zeros of jac on the ``free`` columns, as CSR (pointer, column, value)."""
+    m, k = jac.shape
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    for r in range(m):
+        count = 0
+        for j in range(k):
+            if free[j] and jac[r, j] != 0.0:
+                count += 1
+        ptr[r + 1] = ptr[r] + count
+    col, val = np.empty(ptr[m], dtype=np.int64), np.empty(ptr[m])
+    for r in range(m):
+        pos = ptr[r]
+        for j in range(k):
+            if free[j] and jac[r, j] != 0.0:
+                col[pos], val[pos] = j, jac[r, j]
+                pos += 1
+    return ptr, col, val
+
+
+@njit(cache=True)
+def _hessian_apply(P: FloatArray, curv: FloatArray, free: NDArray[np.bool_],
+                   nb_ptr: IntArray, nb_idx: IntArray, v: FloatArray, out: FloatArray
+                   ) -> None:
+    """out = H_FF v (H = 2 P off the diagonal, curv on it; 0 outside F), through P's
+    neighbour lists."""
+    for j in range(v.shape[0]):
+        if not free[j]:
+            out[j] = 0.0
+            continue
+        total = curv[j] * v[j]
+        for e in range(nb_ptr[j], nb_ptr[j + 1]):
+            i = nb_idx[e]
+            if free[i]:
+                total += 2.0 * P[j, i] * v[i]
+        out[j] = total
+
+
+@njit(cache=True)
+def _hessian_solve(P: FloatArray, curv: FloatArray, free: NDArray[np.bool_],
+                   nb_ptr: IntArray, nb_idx: IntArray, w: FloatArray, z: FloatArray,
+                   const: Record) -> bool:
+    """z = H_FF⁻¹ w by Jacobi-preconditioned CG (w, z: 0 outside F); whether it converged.
+
+    H_FF is P's block (diagonally dominant where the inner layer is a contraction) plus the
+    delay curvature on the diagonal, so Jacobi CG converges in a few iterations.
+    """
+    k = w.shape[0]
+    r, p, hp = w.copy(), np.zeros(k), np.zeros(k)
+    z[:] = 0.0
+    bnorm = np.sqrt(_dot(w, w))
+    if bnorm == 0.0:
+        return True
+    rz = 0.0
+    for j in range(k):
+        if free[j]:
+            p[j] = r[j] / curv[j]
+            rz += r[j] * p[j]
+    for _ in range(const.cg_inner_max_iter):
+        _hessian_apply(P, curv, free, nb_ptr, nb_idx, p, hp)
+        alpha = rz / _dot(p, hp)
+        for j in range(k):
+            z[j] += alpha * p[j]
+            r[j] -= alpha * hp[j]
+        if np.sqrt(_dot(r, r)) <= const.cg_inner_tol * bnorm:
+            return True
+        rz_new = 0.0
+        for j in range(k):
+            if free[j]:
+                rz_new += r[j] * r[j] / curv[j]
+        beta = rz_new / rz
+        rz = rz_new
+        for j in range(k):
+            p[j] = r[j] / curv[j] + beta * p[j] if free[j] else 0.0
+    return False
+
+
+@njit(cache=True)
+def _dual_apply(ptr: IntArray, col: IntArray, val: FloatArray, P: FloatArray,
+                curv: FloatArray, free: NDArray[np.bool_], nb_ptr: IntArray,
+                nb_idx: IntArray, reg: FloatArray, v: FloatArray, y: FloatArray,
+                const: Record) -> bool:
+    """y = (J_F H_FF⁻¹ J_F' + diag(reg)) v, matrix-free; whether the inner solve converged."""
+    m, k = v.shape[0], curv.shape[0]
+    w, z = np.zeros(k), np.zeros(k)
+    for r in range(m):
+        for e in range(ptr[r], ptr[r + 1]):
+            w[col[e]] += val[e] * v[r]
+    ok = _hessian_solve(P, curv, free, nb_ptr, nb_idx, w, z, const)
+    for r in range(m):
+        total = reg[r] * v[r]
+        for e in range(ptr[r], ptr[r + 1]):
+            total += val[e] * z[col[e]]
+        y[r] = total
+    return ok
+
+
+@njit(cache=True)
+def _nnqp_cg(ptr: IntArray, col: IntArray, val: FloatArray, P: FloatArray,
+             curv: FloatArray, free: NDArray[np.bool_], nb_ptr: IntArray, nb_idx: IntArray,
+             reg: FloatArray, g: FloatArray, lb: FloatArray, warm: FloatArray,
+             max_iter: int, const: Record) -> tuple[FloatArray, float, bool]:
+    """:func:`_nnqp` on Q = M + diag(reg) given as a product: the same active sets, each
+    reduced system solved by Jacobi-preconditioned CG warm-started from ``warm`` (the
+    previous direction). Returns d, d'Md and whether every CG converged within its cap
+    (if not, the caller falls back to the factorisation)."""
+    m = g.shape[0]
+    d = lb.copy()
+    if m == 0:
+        return d, 0.0, True
+    diag = reg.copy()  # Jacobi: diag(J_F diag(H_FF)⁻¹ J_F') + reg
+    for r in range(m):
+        for e in range(ptr[r], ptr[r + 1]):
+            diag[r] += val[e] * val[e] / curv[col[e]]
+    bound = np.empty(m, dtype=np.bool_)
+    g_max = 1.0
+    for i in range(m):
+        bound[i] = lb[i] >= 0 and g[i] <= 0
+        g_max = max(g_max, abs(g[i]))
+    tiny = qp_tiny = const.qp_tol * g_max
+    x, t, y, res, z, p = (np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m),
+                          np.zeros(m))
+    for _ in range(max_iter):
+        # b = g - Q[:, B] lb_B on the unbound set U; x_U from the warm start
+        for i in range(m):
+            t[i] = lb[i] if bound[i] else 0.0
+            x[i] = 0.0 if bound[i] else max(warm[i], lb[i])
+        if not _dual_apply(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, t, y, const):
+            return d, 0.0, False
+        bnorm = 0.0
+        for i in range(m):
+            res[i] = 0.0 if bound[i] else g[i] - y[i]
+            bnorm += res[i] * res[i]
+        bnorm = np.sqrt(bnorm)
+        if not _dual_apply(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, x, y, const):
+            return d, 0.0, False
+        rz = 0.0
+        for i in range(m):
+            if not bound[i]:
+                res[i] -= y[i]
+                z[i] = res[i] / diag[i]
+                rz += res[i] * z[i]
+            p[i] = z[i] if not bound[i] else 0.0
+        converged = np.sqrt(_dot(res, res)) <= const.cg_tol * bnorm
+        for _ in range(const.cg_max_iter):
+            if converged:
+                break
+            if not _dual_apply(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, p, y,
+                               const):
+                return d, 0.0, False
+            for i in range(m):
+                if bound[i]:
+                    y[i] = 0.0
+            alpha = rz / _dot(p, y)
+            for i in range(m):
+                x[i] += alpha * p[i]
+                res[i] -= alpha * y[i]
+            converged = np.sqrt(_dot(res, res)) <= const.cg_tol * bnorm
+            rz_new = 0.0
+            for i in range(m):
+                if not bound[i]:
+                    z[i] = res[i] / diag[i]
+                    rz_new += res[i] * z[i]
+            beta = rz_new / rz
+            rz = rz_new
+            for i in range(m):
+                p[i] = z[i] + beta * p[i] if not bound[i] else 0.0
+        if not converged:
+            return d, 0.0, False
+        for i in range(m):
+            d[i] = lb[i] if bound[i] else x[i]
+        warm = d.copy()  # the next active set starts from this solve
+        below = False
+        for i in range(m):
+            if not bound[i] and d[i] < lb[i] - tiny:
+                bound[i] = below = True
+        if below:
+            continue
+        if not _dual_apply(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, d, y, const):
+            return d, 0.0, False
+        released = False
+        for i in range(m):
+            if bound[i] and g[i] - y[i] > qp_tiny:
+                bound[i], released = False, True
+        if not released:
+            break
+    d = np.maximum(d, lb)
+    if not _dual_apply(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, d, y, const):
+        return d, 0.0, False
+    dMd = 0.0
+    for i in range(m):
+        dMd += d[i] * (y[i] - reg[i] * d[i])
+    return d, dMd, True
+
+
 @njit(cache=True)
 def _split_row(terms: FloatArray, r: int, moving: NDArray[np.bool_]) -> tuple[float, float]:
     """Row r's terms of the ``moving`` outputs V, and T = 1 - the terms of the others."""
@@ -410,7 +615,8 @@ def _split_row(terms: FloatArray, r: int, moving: NDArray[np.bool_]) -> tuple[fl
 @njit(cache=True)
 def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
            grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
-           reg: FloatArray, const: Record) -> tuple[FloatArray, FloatArray]:
+           reg: FloatArray, s: Record, const: Record, nb_ptr: IntArray, nb_idx: IntArray,
+           warm: FloatArray, fallbacks: IntArray) -> tuple[FloatArray, float]:
     """The head's dual Newton model on the piece where ``free`` outputs move.
 
     M = J_F H_FF⁻¹ J_F' (the dual Hessian of the piece, up to sign) and the step d of the
@@ -420,7 +626,19 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     The right-hand side is Newton on the row values raised to the power -2 (the free part of
     a row falls like 1/sqrt(λ) when its outputs are driven by the delay terms):
     M d = V ((V / T)² - 1) / 2, V the free terms, T = 1 - the pinned terms.
+
+    Returns d and d'Md. ``s.head_solver`` 1 (``cg``) solves matrix-free (:func:`_nnqp_cg`,
+    warm-started from ``warm``, the previous direction, which is overwritten with d); if a
+    CG does not converge within its cap, ``fallbacks[0]`` counts it and the system is
+    factorised as with 0 (``dense``).
     """
+    if s.head_solver == 1:
+        d, dMd, ok = _model_cg(P, terms, jac, curv, grad, g, lam, free, reg, const, nb_ptr,
+                               nb_idx, warm)
+        if ok:
+            warm[:] = d
+            return d, dMd
+        fallbacks[0] += 1
     m = terms.shape[0]
     idx = np.flatnonzero(free)
     f = idx.shape[0]
@@ -444,6 +662,20 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
                         M[r, c] += jac[r, idx[a]] * X[a, c]
                     else:
                         offset[r] += jac[r, idx[a]] * X[a, c]
+    rhs_d = _newton_rhs(terms, g, free, offset, const)
+    regularised = M.copy()
+    for r in range(m):
+        regularised[r, r] += reg[r]
+    d = _nnqp(regularised, rhs_d, -lam, 2 * m + 3, const.qp_tol)
+    warm[:] = d
+    return d, _dot(d, _matvec(M, d))
+
+
+@njit(cache=True)
+def _newton_rhs(terms: FloatArray, g: FloatArray, free: NDArray[np.bool_],
+                offset: FloatArray, const: Record) -> FloatArray:
+    """The power-transformed Newton right-hand side of :func:`_model`, less ``offset``."""
+    m = terms.shape[0]
     rhs_d = np.empty(m)
     for r in range(m):
         V, T = _split_row(terms, r, free)
@@ -452,10 +684,31 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
             rhs_d[r] = V * (ratio * ratio - 1.0) * 0.5 - offset[r]
         else:
             rhs_d[r] = g[r] - offset[r]
-    regularised = M.copy()
+    return rhs_d
+
+
+@njit(cache=True)
+def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
+              grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
+              reg: FloatArray, const: Record, nb_ptr: IntArray, nb_idx: IntArray,
+              warm: FloatArray) -> tuple[FloatArray, float, bool]:
+    """:func:`_model` matrix-free: the offset J_F H_FF⁻¹ ∇_F L by one CG on H_FF, the QP by
+    :func:`_nnqp_cg`. Returns d, d'Md and whether every CG converged."""
+    m, k = jac.shape
+    ptr, col, val = _free_rows(jac, free)
+    w, z = np.zeros(k), np.zeros(k)
+    for j in range(k):
+        if free[j]:
+            w[j] = grad[j]
+    if not _hessian_solve(P, curv, free, nb_ptr, nb_idx, w, z, const):
+        return np.zeros(m), 0.0, False
+    offset = np.zeros(m)
     for r in range(m):
-        regularised[r, r] += reg[r]
-    return M, _nnqp(regularised, rhs_d, -lam, 2 * m + 3, const.qp_tol)
+        for e in range(ptr[r], ptr[r + 1]):
+            offset[r] += val[e] * z[col[e]]
+    rhs_d = _newton_rhs(terms, g, free, offset, const)
+    return _nnqp_cg(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, rhs_d, -lam, warm,
+                    2 * m + 3, const)
 
 
 @njit(cache=True)
@@ -550,14 +803,17 @@ def _rate(jac: FloatArray, d: FloatArray) -> FloatArray:
 def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
                in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
                curv: FloatArray, status: FloatArray, g: FloatArray, rho: float,
-               extend: bool, const: Record) -> FloatArray:
+               extend: bool, s: Record, const: Record, nb_ptr: IntArray,
+               nb_idx: IntArray, warm: FloatArray, fallbacks: IntArray) -> FloatArray:
     """The head's proposal for the next multipliers (``u``: the outputs as the head holds them).
 
     A Levenberg–Marquardt-regularised projected Newton step on λ >= 0 (:func:`_model`).
     Outputs the step releases from their bound join the model and the step is recomputed;
     when the model is flat (every output that moves the rows is pinned) the step is extended
     to the first breakpoint where a pinned output is released; entering rows take the larger
-    of the Newton step and :func:`_entering` (not after a rejected trial).
+    of the Newton step and :func:`_entering` (not after a rejected trial). ``s.head_solver``
+    picks how the Newton system is solved (:func:`_model`; ``warm``: the previous direction,
+    ``fallbacks``: the count of CG solves that fell back to the factorisation).
     """
     m, k = C.shape
     us = np.where(in_row, u, 1.0)
@@ -571,7 +827,8 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
         dreg[r] = max(dreg[r], const.tiny)
     reg = rho * dreg
     free = status == 0
-    M, d = _model(P, terms, jac, curv, grad, g, lam, free, reg, const)
+    d, dMd = _model(P, terms, jac, curv, grad, g, lam, free, reg, s, const, nb_ptr, nb_idx,
+                    warm, fallbacks)
     rate = _rate(jac, d)
     # pinned outputs whose gradient the step would turn around move in the model as well
     moving = free.copy()
@@ -580,10 +837,10 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
                 (status[j] == 1 and grad[j] + rate[j] > 0):
             moving[j] = True
     if not np.array_equal(moving, free):
-        M, d = _model(P, terms, jac, curv, grad, g, lam, moving, reg, const)
+        d, dMd = _model(P, terms, jac, curv, grad, g, lam, moving, reg, s, const, nb_ptr,
+                        nb_idx, warm, fallbacks)
         rate = _rate(jac, d)
     gd = _dot(g, d)
-    dMd = _dot(d, _matvec(M, d))
     curvature_floor = 0.0
     for r in range(m):
         curvature_floor += dreg[r] * d[r] * d[r]
@@ -670,14 +927,14 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                const: Record, loss: float, stream: NDArray[np.uint64], cnt: IntArray,
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
                waiting: NDArray[np.bool_], pu: FloatArray
-               ) -> tuple[int, int, bool, float, float]:
+               ) -> tuple[int, int, bool, float, float, int]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
     in place. views and views_t (k × k on lossy links, else 0 × 0), waiting and pu (k) are
     work space, allocated once per size class (an allocation costs about as much as a
     subsystem's inner round). Returns outer and inner iterations, whether it certified,
-    gap and violation.
+    gap, violation and how many of the head's CG solves fell back to the factorisation.
     """
     m, k = C.shape
     lossy = loss > 0.0
@@ -707,10 +964,12 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     rho = s.rho0
     trial_terms, trial_grad, trial_curv = np.zeros((m, k)), np.zeros(k), np.zeros(k)
     trial_status, trial_g = np.zeros(k), np.zeros(m)
+    direction = np.zeros(m)  # the head's last Newton direction: the CG's warm start
+    fallbacks = np.zeros(1, dtype=np.int64)
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
-                              rho, extend, const)
+                              rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks)
         _reply(rpa, cnt, waiting, True, loss, stream)
         u_t = u.copy()
         views_t[:, :] = views
@@ -741,7 +1000,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
             rho *= const.rho_grow
             extend = False
     _reply(rpa, cnt, waiting, False, loss, stream)  # the stop notice
-    return outer, inner, done, gap, viol
+    return outer, inner, done, gap, viol, fallbacks[0]
 
 
 @njit(cache=True)
@@ -753,7 +1012,7 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
               constants: Record, loss: float, seed: np.uint64, solve: np.uint64,
               u: FloatArray, lam: FloatArray, grad: FloatArray, counts: IntArray,
               outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
-              viol: FloatArray) -> None:
+              viol: FloatArray, fallbacks: IntArray) -> None:
     """Every subsystem of one size class, from the instance's global arrays.
 
     Each subsystem gathers what its actuators hold (bounds, q, its rows' normalised
@@ -790,7 +1049,8 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
                             waiting[:k], pu[:k])
-        outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result
+        outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result[:5]
+        fallbacks[g_sub] = result[5]
         for a in range(m):
             lam[row_order[first + a]] = lam_s[a]
         for j in range(k):
@@ -837,7 +1097,7 @@ def run_step(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: Floa
                   lo, hi, q, cc, groups.ptr, groups.order, rows, indptr, cols, values, budget,
                   lam_hat0, start, s, const, channel.loss, seed, index, run.u,
                   run.lam_hat, grad, run.counts, run.outer, run.inner, run.done, run.gap,
-                  run.viol)
+                  run.viol, run.fallbacks)
     if setup:
         run.counts[0] += layout.setup_counts
     return run

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from wsancvx.options import Option, flag, integer, non_negative, number, positive
+from wsancvx.options import Option, choice, flag, integer, non_negative, number, positive
 from wsancvx.problem import PrimalProblem
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.solvers.base import Method, RawSolution
@@ -33,7 +33,7 @@ from wsancvx.solvers.lda.layout import Layout, LayoutCache, RowGroups
 from wsancvx.solvers.lda.ledger import Ledger
 from wsancvx.solvers.lda.paper import PaperEngine, PaperSettings
 from wsancvx.solvers.lda.recovery import recover_multipliers
-from wsancvx.solvers.lda.settings import Settings
+from wsancvx.solvers.lda.settings import HEAD_SOLVERS, Settings
 from wsancvx.solvers.lda.steps import Run
 from wsancvx.typing import FloatArray, IntArray
 
@@ -95,6 +95,11 @@ class LDAMethod(Method):
         ``iteration_limit``).
     rho0
         Initial Levenberg–Marquardt regularisation of the dual Newton step.
+    head_solver
+        How each head solves its dual Newton system: ``dense`` (LU factorisation, cubic in
+        the subsystem's size) or ``cg`` (matrix-free preconditioned conjugate gradients
+        through the sparse coupling, falling back to the factorisation when it does not
+        converge; the fallbacks are counted in ``extras["head_fallbacks"]``).
     warm
         Whether to warm-start from ``warm_start`` (outputs and, by POI, multipliers).
     """
@@ -113,6 +118,7 @@ class LDAMethod(Method):
         "max_outer": integer(300, "outer iterations per control step", minimum=1),
         "max_inner": integer(300, "inner iterations per outer iteration", minimum=1),
         "rho0": number(1e-2, "initial dual Newton regularisation", positive, "> 0"),
+        "head_solver": choice("dense", HEAD_SOLVERS, "the heads' dual Newton solver"),
         "warm": flag(True, "warm-start from the previous step"),
     }
 
@@ -121,7 +127,8 @@ class LDAMethod(Method):
         o = self.options
         self.channel = Channel(o["loss"], o["seed"])
         self.settings = Settings.make(o["tol_gap"], o["tol_violation"], o["tol_inner"],
-                                      o["max_outer"], o["max_inner"], o["rho0"])
+                                      o["max_outer"], o["max_inner"], o["rho0"],
+                                      head_solver=o["head_solver"])
         self.warm = bool(o["warm"])
         self._layouts = LayoutCache()
         # λ̂ by POI of every row seen (0: never seen), and the state of the last result
@@ -194,6 +201,7 @@ class LDAMethod(Method):
                 "multi_rows": len(rows),
                 "loss": self.channel.loss,
                 "layout_built": fresh,
+                "head_fallbacks": int(run.fallbacks.sum()),
                 "inner_model": {"jacobi": layout.n_jacobi,
                                 "majorise": layout.n_sub - layout.n_jacobi},
             },

@@ -36,14 +36,26 @@ class Settings(NamedTuple):
     max_inner: int = 300
     rho0: float = 1e-2
     newton_steps: int = 1
+    #: How the head solves its dual Newton system: an index into :data:`HEAD_SOLVERS`.
+    head_solver: int = 0
 
     @classmethod
     def make(cls, tol_gap: float = 1e-9, tol_violation: float = 1e-9,
              tol_inner: float = 1e-12, max_outer: int = 100, max_inner: int = 300,
-             rho0: float = 1e-2, newton_steps: int = 1) -> Settings:
-        """Settings with every field converted to the type the kernel is compiled for."""
+             rho0: float = 1e-2, newton_steps: int = 1,
+             head_solver: str = "dense") -> Settings:
+        """Settings with every field converted to the type the kernel is compiled for
+        (``head_solver`` by name, one of :data:`HEAD_SOLVERS`)."""
         return cls(float(tol_gap), float(tol_violation), float(tol_inner), int(max_outer),
-                   int(max_inner), float(rho0), int(newton_steps))
+                   int(max_inner), float(rho0), int(newton_steps),
+                   HEAD_SOLVERS.index(head_solver))
+
+
+#: The head's dual Newton solvers, by name: ``dense`` factorises (LU) the dual Hessian
+#: (dense, O(n³) in the subsystem's size), ``cg`` solves matrix-free by preconditioned
+#: conjugate gradients through the sparse structure of P and of the rows (falling back to
+#: the factorisation when CG does not converge within its cap).
+HEAD_SOLVERS: tuple[str, ...] = ("dense", "cg")
 
 
 class Constants(NamedTuple):
@@ -79,6 +91,16 @@ class Constants(NamedTuple):
     #: sent every output in the inner layer, only its neighbours'), curvature, gradient,
     #: bound status, share of J, share of the dual bound.
     bundle_fixed_floats: int = 6
+    #: ``head_solver="cg"``: relative residual at which the dual CG stops (tight enough that
+    #: the Newton step is the factorisation's to rounding, so the outer iterations match),
+    #: and at which the inner CG on the primal Hessian H_FF stops (tighter: its solves are
+    #: the dual operator's products).
+    cg_tol: float = 1e-11
+    cg_inner_tol: float = 1e-14
+    #: Caps of the dual CG (per reduced solve of the active-set QP) and of the inner CG (per
+    #: product); a dual CG that reaches its cap falls back to the factorisation (counted).
+    cg_max_iter: int = 300
+    cg_inner_max_iter: int = 200
 
 
 #: The one instance of :class:`Constants` the engine runs with.

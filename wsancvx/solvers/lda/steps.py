@@ -38,6 +38,9 @@ class Run:
     outer, inner, done, gap, viol
         Per subsystem: iteration counts, whether it certified, its relative gap and
         violation.
+    fallbacks
+        Per subsystem: how many of its head's conjugate-gradient solves (``head_solver="cg"``)
+        fell back to the factorisation.
     """
 
     u: FloatArray
@@ -49,6 +52,7 @@ class Run:
     done: BoolArray
     gap: FloatArray
     viol: FloatArray
+    fallbacks: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @classmethod
     def empty(cls, n_a: int, n_sub: int, n_rows: int) -> Run:
@@ -57,7 +61,8 @@ class Run:
                    counts=np.zeros((len(PHASES), len(COUNTERS), n_a), dtype=np.int64),
                    outer=np.zeros(n_sub, dtype=np.int64),
                    inner=np.zeros(n_sub, dtype=np.int64), done=np.zeros(n_sub, dtype=bool),
-                   gap=np.full(n_sub, np.inf), viol=np.full(n_sub, np.inf))
+                   gap=np.full(n_sub, np.inf), viol=np.full(n_sub, np.inf),
+                   fallbacks=np.zeros(n_sub, dtype=np.int64))
 
 
 @dataclass
