@@ -13,6 +13,11 @@ prices an inner round (with every fixed cost of a solve in it, so the price is t
 the head's dual steps take at least what the full step costs beyond its inner rounds at
 that price (a lower bound, 0 where the fixed costs dominate). Run
 ``python -m comparisons.bench.lda_dense``; Markdown goes to stdout.
+
+``--head-solver both`` (the default) adds the heads' dual Newton solvers side by side
+(``dense``: LU factorisation; ``cg``: matrix-free conjugate gradients, see ``docs/lda.md``):
+per N the coupling (non-zeros of B'B), each solver's step time, outer iterations and CG fallbacks,
+and the log-log slopes of step time and coupling against N over the sizes.
 """
 
 from __future__ import annotations
@@ -72,6 +77,46 @@ def row(n: int, repeats: int) -> str:
             f"| {round_cost * 1e6:.1f} | ≥ {head * 1e3:.1f} (≥ {head / t_full:.0%}) |")
 
 
+def _slope(sizes: list[int], values: list[float]) -> float:
+    """The least-squares slope of log(values) against log(sizes)."""
+    return float(np.polyfit(np.log(sizes), np.log(values), 1)[0])
+
+
+def head_table(sizes: list[int], repeats: int) -> str:
+    """The heads' solvers side by side: step time, outer iterations, fallbacks, slopes."""
+    lines = ["| N | coupling nnz(B'B) | dense step ms | cg step ms | cg / dense "
+             "| outer dense / cg | cg fallbacks | same optimum |",
+             "| " + " | ".join(["---"] * 8) + " |"]
+    coupling: list[float] = []
+    times: dict[str, list[float]] = {"dense": [], "cg": []}
+    for n in sizes:
+        problem = dense_instance(n)
+        nnz = (problem.B.T @ problem.B).nnz
+        coupling.append(float(nnz))
+        result = {}
+        for solver in ("dense", "cg"):
+            t, result[solver] = _median_time(make_method("lda", head_solver=solver), problem,
+                                             repeats)
+            times[solver].append(t)
+        a, b = result["dense"], result["cg"]
+        assert a.iterations is not None and b.iterations is not None
+        assert a.objective is not None and b.objective is not None
+        same = (a.status is b.status and abs(a.objective - b.objective)
+                <= 1e-9 * abs(a.objective)
+                and float(np.max(np.abs(np.asarray(a.u) - np.asarray(b.u)))) <= 1e-6)
+        lines.append(f"| {n} | {nnz} | {times['dense'][-1] * 1e3:.1f} "
+                     f"| {times['cg'][-1] * 1e3:.1f} "
+                     f"| {times['cg'][-1] / times['dense'][-1]:.2f} "
+                     f"| {a.iterations['outer']} / {b.iterations['outer']} "
+                     f"| {b.extras['head_fallbacks']} | {'yes' if same else 'NO'} |")
+    if len(sizes) > 1:
+        lines.append(f"\nlog-log slope against N ({sizes[0]} … {sizes[-1]}): coupling "
+                     f"{_slope(sizes, coupling):.2f}, dense step "
+                     f"{_slope(sizes, times['dense']):.2f}, cg step "
+                     f"{_slope(sizes, times['cg']):.2f}.")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> str:
     """Print the table and publish it (``results/bench_lda_dense.md``, stamped)."""
     from comparisons.report import publish_markdown
@@ -80,6 +125,8 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--sizes", type=int, nargs="+", default=[40, 100, 200])
     parser.add_argument("--repeats", type=int, default=5, help="timed solves per size")
     parser.add_argument("--quick", action="store_true", help="sizes 40 and 100, 2 repeats")
+    parser.add_argument("--head-solver", choices=["dense", "both"], default="both",
+                        help="both (default): also the heads' dense and cg solvers side by side")
     args = parser.parse_args(argv)
     if args.quick:
         args.sizes, args.repeats = [n for n in args.sizes if n <= 100], 2
@@ -93,8 +140,13 @@ def main(argv: list[str] | None = None) -> str:
     text = ("# LDA on dense subsystems: neighbour-only messages and the head's share\n\n"
             f"{'quick' if args.quick else 'full'} run, {args.repeats} timed solves per size, "
             "warm-up excluded.\n\n" + table)
-    return publish_markdown(text, "comparisons.bench.lda_dense", args.quick,
-                            {"table": table}, None, argv)
+    facts = {"table": table}
+    if args.head_solver == "both":
+        heads = head_table(args.sizes, args.repeats)
+        text += "\n\n## The heads' dual Newton solvers: dense (LU) and cg\n\n" + heads
+        facts["heads"] = heads
+    return publish_markdown(text, "comparisons.bench.lda_dense", args.quick, facts, None,
+                            argv)
 
 
 if __name__ == "__main__":
