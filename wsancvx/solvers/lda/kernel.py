@@ -28,7 +28,11 @@ used in normalised form ĝ_r(u) = Σ_j ĉ_rj / u_j² - 1 with ĉ_rj = coef_rj / 
   Levenberg–Marquardt-regularised projected Newton step on λ >= 0 (a bound-constrained QP of
   the size of the subsystem's rows), accepted when the dual bound does not decrease
   (trust-region update of the regularisation). A rejected trial is undone locally: each
-  member returns to its accepted output and to the outputs it had received for it.
+  member returns to its accepted output and to the outputs it had received for it. The
+  head solves its Newton system by a dense factorisation (``head_solver="dense"``) or
+  matrix-free by preconditioned conjugate gradients through the sparse structure of P and
+  of the rows (``"cg"``, :func:`_model_cg`; a CG that reaches its cap falls back to the
+  factorisation, counted).
 * **Stopping rule**: the head certifies its subsystem from the shares: relative violation
   max_r ĝ_r and relative gap (J_i - R_i) / |J_i| (the floor 1 only where J_i = 0, as in the
   shared certificate), where R_i = L_i(u, λ) - Σ_j max(∂_j L (u_j - lo_j), ∂_j L (u_j - hi_j))
