@@ -79,6 +79,14 @@ from wsancvx.estimation.readmission import (
     shadow_passes,
     vector_outliers,
 )
+from wsancvx.estimation.stacked import (
+    clamp_stack,
+    congruence_stack,
+    inv_pd_stack,
+    matvec_stack,
+    segment_sum,
+    sym_stack,
+)
 from wsancvx.scenario.deployment import Scenario, Subsystem
 from wsancvx.scenario.sensing import reading_variances
 from wsancvx.scenario.topology import MessageCounts, Topology, build_topology
@@ -304,82 +312,40 @@ def measurement_vectors(scenario: Scenario, subsystem: Subsystem,
 
 
 @dataclass
-class _LocalFilter:
-    """Static data and reset state of one LF."""
+class _SizeGroup:
+    """The subsystems with one number of states n, stacked (:mod:`.stacked`).
 
-    index: IntArray  # indices into z
-    C: FloatArray  # D(z^j) × D(x_i)
-    r: FloatArray  # noise variance of each scalar of z^j
-    x: FloatArray
-    P: FloatArray
-    Q: FloatArray
-    beta: float
+    Local filters (LFs) are numbered within the group, those of one subsystem consecutive and
+    in the order j of their measurement vectors. Between steps an LF's state is its
+    subsystem's reset values, (11)–(13): x_i, P_i / β^j and Q / β^j, so only β^j is kept
+    per LF.
+    """
 
-
-@dataclass
-class _LocalResult:
-    x: FloatArray
-    P: FloatArray
-    Y: FloatArray
-    used: BoolArray
-    isolated: BoolArray
-
-
-@dataclass
-class _SubsystemFilter:
-    sub: Subsystem
-    A: FloatArray  # dense A_i and B_i (the scenario may store sparse matrices)
-    B: FloatArray
-    Q: FloatArray
-    x: FloatArray
-    P: FloatArray
-    lfs: list[_LocalFilter]
-    undetectable: FloatArray  # orthonormal basis of N_d (subsystem coordinates)
+    index: IntArray  # (K,) subsystem numbers (scenario order)
+    states: IntArray  # (K, n) global indices of each subsystem's states
+    A: FloatArray  # (K, n, n) dense A_i
+    x: FloatArray  # (K, n) x_i(k|k)
+    P: FloatArray  # (K, n, n) P_i(k|k) (read-only: the published blocks are views of it)
+    bases: dict[int, FloatArray]  # orthonormal basis of N_d of subsystem k (d > 0 only)
+    blind: IntArray  # subsystems without LFs (prediction only)
+    seen: IntArray  # subsystems with LFs
+    lf_owner: IntArray  # (L,) subsystem (0..K−1) of each LF
+    lf_seen: IntArray  # (L,) position of the owner in ``seen``
+    lf_starts: IntArray  # first LF of each subsystem of ``seen``
+    beta: FloatArray  # (L,) β^j
+    readings: IntArray  # (R,) indices into z of the group's readings
+    rd_lf: IntArray  # (R,) LF of each reading
+    rd_pos: IntArray  # (R,) place of the reading's state in its subsystem
 
 
 @dataclass
-class _Step:
-    """Scratch of one step: what the subsystems report back."""
+class _Prediction:
+    """The time update (5)–(6) of one group (shared by the χ² test and the update)."""
 
-    z: FloatArray
-    available: BoolArray
-    used: BoolArray
-    isolated: BoolArray
-    repairs: Repairs
-
-
-class _BlockMap:
-    """Which subsystem filters make up each estimation block, and where they sit in it."""
-
-    def __init__(self, scenario: Scenario, filters: Sequence[_SubsystemFilter]) -> None:
-        self.n = scenario.n_p
-        self.states = estimation_blocks(scenario)
-        block_of = np.empty(self.n, dtype=np.int64)
-        position = np.empty(self.n, dtype=np.int64)
-        for b, states in enumerate(self.states):
-            block_of[states] = b
-            position[states] = np.arange(len(states))
-        self.members: list[list[tuple[_SubsystemFilter, IntArray]]] = [[] for _ in self.states]
-        for filt in filters:
-            blocks = np.unique(block_of[filt.sub.states])
-            if len(blocks) != 1:  # cannot happen: blocks are unions of subsystems
-                raise EstimationError("blocks", f"subsystem {filt.sub.index} spans blocks "
-                                      f"{blocks.tolist()}")
-            self.members[int(blocks[0])].append((filt, position[filt.sub.states]))
-
-    def covariance(self) -> BlockCovariance:
-        """The current covariance of every block (subsystems of one block are independent:
-        their cross terms are 0)."""
-        out = []
-        for states, members in zip(self.states, self.members, strict=True):
-            if len(members) == 1 and np.array_equal(members[0][1], np.arange(len(states))):
-                out.append(members[0][0].P.copy())
-                continue
-            P = np.zeros((len(states), len(states)))
-            for filt, where in members:
-                P[np.ix_(where, where)] = filt.P
-            out.append(P)
-        return BlockCovariance(self.n, self.states, tuple(out))
+    Bu: FloatArray  # (K, n) B_i u_i(k−1)
+    x: FloatArray  # (K, n) x_i(k|k−1) (every LF of a subsystem predicts the same)
+    P_lf: FloatArray  # (L, n, n) P_i^j(k|k−1)
+    P_blind: FloatArray  # (len(blind), n, n)
 
 
 class FederatedKF:
@@ -405,6 +371,11 @@ class FederatedKF:
         Variance growth of the lock-out escape (:mod:`wsancvx.estimation.readmission`).
     variance_ceiling
         Largest error variance kept on an undetectable subspace (°C²; module docstring).
+
+    Notes
+    -----
+    The subsystems are filtered together, grouped by size (:mod:`wsancvx.estimation.stacked`):
+    a step costs a few dozen NumPy calls per subsystem size, not per subsystem.
     """
 
     name = "fkf"
@@ -434,6 +405,7 @@ class FederatedKF:
         self.chi2_prior: Chi2Prior = chi2_prior
         self.variance_ceiling = check_ceiling(variance_ceiling)
         self.r = reading_variances(scenario)
+        self._q_var = float(scenario.config.q_var)
         x, subsystem_P0 = self._initial_state(x0, P0)
         sensors, pois = scenario.measurement_pairs()
         self._m = len(pois)
@@ -441,18 +413,15 @@ class FederatedKF:
         self._coef = reading_coefficients(scenario, (sensors, pois))
         self._orphan = self.topology.owner[sensors] < 0
         self._readmission = Readmission(self._m, readmit_growth)
-        groups = readings_by_state(scenario, (sensors, pois))
         self._position = np.empty(scenario.n_p, dtype=np.int64)  # state -> place in its sub
         for sub in scenario.subsystems:
             self._position[sub.states] = np.arange(len(sub.states))
-        self._filters = [self._make_filter(sub, x, subsystem_P0(sub.states), groups)
-                         for sub in scenario.subsystems]
-        self._blocks = _BlockMap(scenario, self._filters)
         self._diverging = np.zeros(scenario.n_p, dtype=bool)
-        for filt in self._filters:
-            self._diverging[filt.sub.states] = loading_states(filt.undetectable)
+        self._groups, self._h = self._make_groups(x, subsystem_P0)
+        self._block_states = estimation_blocks(scenario)
+        self._block_parts = self._block_layout()
         self._x, self._k = x, 0
-        self._P = self._blocks.covariance()
+        self._P = self._covariance()
 
     def _initial_state(self, x0: FloatArray | float | None, P0: FloatArray | float | None
                        ) -> tuple[FloatArray, Callable[[IntArray], FloatArray]]:
@@ -472,25 +441,89 @@ class FederatedKF:
         if np.any(sub_of[rows] != sub_of[cols]):
             raise ConfigError("P0", "must be block diagonal over the subsystems")
 
-    def _make_filter(self, sub: Subsystem, x: FloatArray, P_i: FloatArray,
-                     groups: tuple[IntArray, IntArray]) -> _SubsystemFilter:
-        states = sub.states
-        A_i = as_dense(sub.A)
-        Q = self.scenario.config.q_var * np.eye(len(states))
-        x_i = x[states].copy()
-        vectors = measurement_vectors(self.scenario, sub, groups)
-        beta = 1.0 / max(len(vectors), 1)
-        lfs = [
-            _LocalFilter(index=idx, C=self._rows(idx, len(states)), r=self.r[idx],
-                         x=x_i.copy(), P=P_i / beta, Q=Q / beta, beta=beta)
-            for idx in vectors
-        ]
-        # N_d with every reading the subsystem can get (readings of orphaned sensors too:
-        # the subspace is a property of the deployment, not of one step's losses).
-        rows = np.concatenate(vectors) if vectors else np.zeros(0, dtype=np.int64)
-        basis = undetectable_basis(A_i, self._rows(rows, len(states)))
-        return _SubsystemFilter(sub=sub, A=A_i, B=as_dense(sub.B), Q=Q, x=x_i, P=P_i,
-                                lfs=lfs, undetectable=basis)
+    def _make_groups(self, x: FloatArray, subsystem_P0: Callable[[IntArray], FloatArray]
+                     ) -> tuple[list[_SizeGroup], IntArray]:
+        """One stacked group per subsystem size; also h_i of every subsystem."""
+        sc = self.scenario
+        groups = readings_by_state(sc, sc.measurement_pairs())
+        vectors = [measurement_vectors(sc, sub, groups) for sub in sc.subsystems]
+        h = np.array([len(v) for v in vectors], dtype=np.int64)
+        sizes = np.array([len(sub.states) for sub in sc.subsystems], dtype=np.int64)
+        out = [self._make_group(np.flatnonzero(sizes == n), vectors, x, subsystem_P0)
+               for n in np.unique(sizes)]
+        return out, h
+
+    def _make_group(self, members: IntArray, vectors: list[list[IntArray]], x: FloatArray,
+                    subsystem_P0: Callable[[IntArray], FloatArray]) -> _SizeGroup:
+        subs = [self.scenario.subsystems[int(i)] for i in members]
+        n = len(subs[0].states)
+        states = np.array([sub.states for sub in subs], dtype=np.int64).reshape(len(subs), n)
+        A = np.array([as_dense(sub.A) for sub in subs], dtype=float).reshape(len(subs), n, n)
+        bases: dict[int, FloatArray] = {}
+        lf_owner, readings, rd_lf, beta = [], [], [], []
+        for k, i in enumerate(members):
+            vecs = vectors[int(i)]
+            # N_d with every reading the subsystem can get (readings of orphaned sensors too:
+            # the subspace is a property of the deployment, not of one step's losses).
+            rows = np.concatenate(vecs) if vecs else np.zeros(0, dtype=np.int64)
+            basis = undetectable_basis(A[k], self._rows(rows, n))
+            if basis.shape[1]:
+                bases[k] = basis
+                self._diverging[states[k]] = loading_states(basis)
+            for idx in vecs:
+                rd_lf.append(np.full(len(idx), len(lf_owner), dtype=np.int64))
+                readings.append(idx)
+                lf_owner.append(k)
+                beta.append(1.0 / len(vecs))
+        owner = np.array(lf_owner, dtype=np.int64)
+        seen = np.unique(owner)
+        read = np.concatenate(readings) if readings else np.zeros(0, dtype=np.int64)
+        P = np.array([subsystem_P0(s) for s in states], dtype=float).reshape(len(subs), n, n)
+        P.setflags(write=False)
+        return _SizeGroup(
+            index=members, states=states, A=A, x=x[states].reshape(len(subs), n), P=P,
+            bases=bases, blind=np.setdiff1d(np.arange(len(subs)), seen), seen=seen,
+            lf_owner=owner, lf_seen=np.searchsorted(seen, owner),
+            lf_starts=np.searchsorted(owner, seen).astype(np.int64),
+            beta=np.array(beta, dtype=float), readings=read,
+            rd_lf=np.concatenate(rd_lf) if rd_lf else np.zeros(0, dtype=np.int64),
+            rd_pos=self._position[self._pois[read]])
+
+    def _block_layout(self) -> list[tuple[int, list[tuple[int, int, IntArray]]]]:
+        """For each estimation block: its size and the (group, subsystem, places) of its
+        subsystems (subsystems of one block are independent: their cross terms are 0)."""
+        n = self.scenario.n_p
+        block_of = np.empty(n, dtype=np.int64)
+        position = np.empty(n, dtype=np.int64)
+        for b, states in enumerate(self._block_states):
+            block_of[states] = b
+            position[states] = np.arange(len(states))
+        parts: list[tuple[int, list[tuple[int, int, IntArray]]]] = [
+            (len(states), []) for states in self._block_states]
+        for gi, g in enumerate(self._groups):
+            for k, states in enumerate(g.states):
+                blocks = np.unique(block_of[states])
+                if len(blocks) != 1:  # cannot happen: blocks are unions of subsystems
+                    raise EstimationError("blocks", f"subsystem {int(g.index[k])} spans "
+                                          f"blocks {blocks.tolist()}")
+                parts[int(blocks[0])][1].append((gi, k, position[states]))
+        return parts
+
+    def _covariance(self) -> BlockCovariance:
+        """The current covariance of every block; a block that is one subsystem is a
+        read-only view of its group's stack."""
+        out = []
+        for size, members in self._block_parts:
+            if len(members) == 1:
+                gi, k, where = members[0]
+                if np.array_equal(where, np.arange(size)):
+                    out.append(self._groups[gi].P[k])
+                    continue
+            P = np.zeros((size, size))
+            for gi, k, where in members:
+                P[np.ix_(where, where)] = self._groups[gi].P[k]
+            out.append(P)
+        return BlockCovariance(self.scenario.n_p, self._block_states, tuple(out))
 
     def _rows(self, readings: IntArray, n_states: int) -> FloatArray:
         """Measurement rows of ``readings`` in subsystem coordinates (one non-zero each)."""
@@ -505,19 +538,18 @@ class FederatedKF:
 
     @property
     def P(self) -> BlockCovariance:
-        """Current error covariance, one dense block per independent block (read-only
-        copy)."""
+        """Current error covariance, one dense block per independent block (read-only)."""
         return self._P
 
     @property
     def blocks(self) -> tuple[IntArray, ...]:
         """The independent estimation blocks (:func:`estimation_blocks`)."""
-        return self._blocks.states
+        return self._block_states
 
     @property
     def local_filters(self) -> IntArray:
         """h_i per subsystem."""
-        return np.array([len(f.lfs) for f in self._filters], dtype=np.int64)
+        return self._h.copy()
 
     def step(self, z: FloatArray, u_prev: FloatArray) -> EstimateRecord:
         """One round of Algorithm 1 for every subsystem.
@@ -531,98 +563,160 @@ class FederatedKF:
         """
         z, u = check_inputs(self.scenario, z, u_prev, self._m)
         n = self.scenario.n_p
-        work = _Step(z=z, available=np.isfinite(z) & ~self._orphan,
-                     used=np.zeros(self._m, dtype=bool), isolated=np.zeros(self._m, dtype=bool),
-                     repairs=Repairs(n))
+        available = np.isfinite(z) & ~self._orphan
+        repairs = Repairs(n)
+        # B u restricted to a subsystem's states is B_i u_i: a subsystem's rows of B have
+        # their non-zeros in its own actuators.
+        Bu = np.asarray(self.scenario.B @ u, dtype=float).ravel()
+        predictions = [self._predict(g, Bu) for g in self._groups]
+        isolated = self._isolate(predictions, z, available)
+        used = available & ~isolated
         x_pred, x_new = np.empty(n), np.empty(n)
-        for filt in self._filters:
-            states = filt.sub.states
-            Bu = filt.B @ u[filt.sub.actuators]
-            x_pred[states] = filt.A @ filt.x + Bu
-            self._step_subsystem(filt, Bu, work)
-            x_new[states] = filt.x
-        self._x, self._P, self._k = x_new, self._blocks.covariance(), self._k + 1
+        for g, pred in zip(self._groups, predictions, strict=True):
+            x_pred[g.states] = pred.x
+            self._update(g, pred, z, used, repairs)
+            x_new[g.states] = g.x
+        self._x, self._k = x_new, self._k + 1
+        self._P = self._covariance()
         seen = np.zeros(n, dtype=bool)
-        seen[self._pois[work.used]] = True  # every reading has a non-zero coefficient
+        seen[self._pois[used]] = True  # every reading has a non-zero coefficient
         return EstimateRecord(
             k=self._k, x_hat=x_new.copy(), P=self._P, x_pred=x_pred,
-            isolated=np.flatnonzero(work.isolated), missing=np.flatnonzero(~work.available),
-            unseen_states=np.flatnonzero(~seen), n_used=int(work.used.sum()),
+            isolated=np.flatnonzero(isolated), missing=np.flatnonzero(~available),
+            unseen_states=np.flatnonzero(~seen), n_used=int(used.sum()),
             local_filters=self.local_filters, messages=self.topology.messages,
-            diverging_states=np.flatnonzero(self._diverging | work.repairs.touched),
+            diverging_states=np.flatnonzero(self._diverging | repairs.touched),
             inconsistent_states=np.unique(self._pois[self._readmission.persistent()]),
-            repairs=work.repairs.count,
+            repairs=repairs.count,
         )
 
-    def _step_subsystem(self, filt: _SubsystemFilter, Bu: FloatArray, work: _Step) -> None:
-        A = filt.A
-        if not filt.lfs:  # nobody sees these states: prediction only
-            x, P = time_update(filt.x, filt.P, A, Bu, filt.Q)
-            filt.x, filt.P = x, self._bound(filt, P, work.repairs)
-            return
-        x, P, betas = self._fuse(filt, Bu, work)
-        P = self._bound(filt, P, work.repairs)
-        # Reset, (11)–(13).
-        for lf, beta in zip(filt.lfs, betas, strict=True):
-            lf.x, lf.P, lf.Q, lf.beta = x.copy(), P / beta, filt.Q / beta, float(beta)
-        filt.x, filt.P = x, P
+    def _predict(self, g: _SizeGroup, Bu_all: FloatArray) -> _Prediction:
+        """(5)–(6) for every LF and every unseen subsystem of a group."""
+        n = g.states.shape[1]
+        Bu = Bu_all[g.states]
+        x = matvec_stack(g.A, g.x) + Bu
+        eye = np.eye(n)
+        A_lf = g.A[g.lf_owner]
+        P_lf = g.P[g.lf_owner] / g.beta[:, None, None]
+        Q_lf = (self._q_var / g.beta)[:, None, None] * eye
+        P_blind = congruence_stack(g.A[g.blind], g.P[g.blind]) + self._q_var * eye
+        return _Prediction(Bu=Bu, x=x, P_lf=sym_stack(congruence_stack(A_lf, P_lf) + Q_lf),
+                           P_blind=sym_stack(P_blind))
 
-    def _fuse(self, filt: _SubsystemFilter, Bu: FloatArray,
-              work: _Step) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The LFs' updates and the master filter (9)–(10); returns x, P and the β's."""
-        results = [self._local_update(filt, lf, Bu, work) for lf in filt.lfs]
-        for lf, res in zip(filt.lfs, results, strict=True):
-            work.used[lf.index[res.used]] = True
-            work.isolated[lf.index[res.isolated]] = True
-        Y = symmetrize(sum((r.Y for r in results), np.zeros_like(filt.A)))
-        P = work.repairs.inv_pd(Y, filt.sub.states)
-        x = P @ sum((r.Y @ r.x for r in results), np.zeros(len(filt.x)))
-        return x, P, trace_betas([r.P for r in results])
+    def _isolate(self, predictions: Sequence[_Prediction], z: FloatArray,
+                 available: BoolArray) -> BoolArray:
+        """The χ² detector and the re-admission gate over all readings; returns the mask of
+        isolated readings."""
+        isolated = np.zeros(self._m, dtype=bool)
+        if not self.isolate:
+            return isolated
+        residual, variance, prior = np.zeros(self._m), np.ones(self._m), np.ones(self._m)
+        tested = np.zeros(self._m, dtype=bool)
+        untested = np.zeros(self._m, dtype=bool)
+        flagged = np.zeros(self._m, dtype=bool)
+        for g, pred in zip(self._groups, predictions, strict=True):
+            rd, lf, q = g.readings, g.rd_lf, g.rd_pos
+            c, r = self._coef[rd], self.r[rd]
+            P_qq = pred.P_lf[lf, q, q]
+            fused = g.beta[lf] * P_qq  # = the MF's prediction covariance
+            residual[rd] = z[rd] - c * pred.x[g.lf_owner[lf], q]
+            variance[rd] = c * fused * c + r
+            prior[rd] = variance[rd] if self.chi2_prior == "fused" else c * P_qq * c + r
+            ok = available[rd]
+            active = np.bincount(lf[ok], minlength=len(g.lf_owner)) > 0  # LFs with a reading
+            tested[rd[ok]] = True
+            untested[rd[~ok & active[lf]]] = True
+            if self.chi2_mode == "vector":
+                flagged[rd] = self._vector_test(g, pred, residual[rd], ok)
+        if self.chi2_mode == "scalar":
+            flagged = scalar_outliers(residual, prior, self.chi2_alpha)
+        index = np.flatnonzero(tested)
+        consistent = self._self_consistent(predictions, index, z)
+        final = self._readmission.gate(index, flagged[index], variance[index], consistent,
+                                       z[index], self.r[index])
+        self._readmission.record(index, final, variance[index], z[index],
+                                 np.flatnonzero(untested))
+        isolated[index] = final
+        return isolated
 
-    def _bound(self, filt: _SubsystemFilter, P: FloatArray, repairs: Repairs) -> FloatArray:
-        """Hold the undetectable variance at the ceiling; clamp what still exceeds it."""
-        P, _ = bound_subspace(P, filt.undetectable, self.variance_ceiling)
-        return repairs.clamp(P, self.variance_ceiling, filt.sub.states)
-
-    def _local_update(self, filt: _SubsystemFilter, lf: _LocalFilter, Bu: FloatArray,
-                      work: _Step) -> _LocalResult:
-        A = filt.A
-        x_pred, P_pred = time_update(lf.x, lf.P, A, Bu, lf.Q)
-        z_j, ok = work.z[lf.index], work.available[lf.index]
-        outlier = np.zeros(len(z_j), dtype=bool)
-        keep = ok.copy()
-        if self.isolate and ok.any():
-            fused = lf.beta * P_pred  # = the MF's prediction covariance
-            prior = fused if self.chi2_prior == "fused" else P_pred
-            C_ok, tested, r_ok = lf.C[ok], lf.index[ok], lf.r[ok]
-            flagged = self._detect(z_j[ok] - C_ok @ x_pred, C_ok, prior, r_ok)
-            variance = np.einsum("ij,jk,ik->i", C_ok, fused, C_ok) + r_ok
-            consistent = self._self_consistent(filt, Bu, C_ok, tested, z_j[ok], r_ok)
-            flagged = self._readmission.gate(tested, flagged, variance, consistent, z_j[ok],
-                                             r_ok)
-            self._readmission.record(tested, flagged, variance, z_j[ok], lf.index[~ok])
-            outlier[ok] = flagged
-            keep = ok & ~outlier
-        x, P, Y = information_update(x_pred, P_pred, lf.C[keep], z_j[keep], lf.r[keep],
-                                     work.repairs, filt.sub.states)
-        return _LocalResult(x=x, P=P, Y=Y, used=keep, isolated=outlier)
-
-    def _self_consistent(self, filt: _SubsystemFilter, Bu: FloatArray, C: FloatArray,
-                         tested: IntArray, z: FloatArray, r: FloatArray) -> BoolArray:
-        """Shadow test of the readings isolated at the previous step (others: True)."""
-        out = np.ones(len(tested), dtype=bool)
-        pending = self._readmission.pending(tested)
-        if pending.any():
-            out[pending] = shadow_passes(
-                filt.x, filt.P, filt.A, Bu, filt.Q, C[pending],
-                self._readmission.previous(tested[pending]), z[pending], r[pending],
-                self.chi2_alpha)
+    def _vector_test(self, g: _SizeGroup, pred: _Prediction, residual: FloatArray,
+                     ok: BoolArray) -> BoolArray:
+        """``chi2_mode="vector"``: each LF's vector of available readings against χ²_D."""
+        out = np.zeros(len(g.readings), dtype=bool)
+        for lf in np.unique(g.rd_lf[ok]):
+            mine = np.flatnonzero(ok & (g.rd_lf == lf))
+            rd = g.readings[mine]
+            C = self._rows(rd, g.states.shape[1])
+            P_pred = pred.P_lf[lf]
+            prior = g.beta[lf] * P_pred if self.chi2_prior == "fused" else P_pred
+            S = symmetrize(C @ prior @ C.T) + np.diag(self.r[rd])
+            out[mine] = vector_outliers(residual[mine], S, self.chi2_alpha)
         return out
 
-    def _detect(self, residual: FloatArray, C: FloatArray, prior: FloatArray,
-                r: FloatArray) -> BoolArray:
-        if self.chi2_mode == "scalar":
-            variance = np.einsum("ij,jk,ik->i", C, prior, C) + r
-            return scalar_outliers(residual, variance, self.chi2_alpha)
-        S = symmetrize(C @ prior @ C.T) + np.diag(r)
-        return vector_outliers(residual, S, self.chi2_alpha)
+    def _self_consistent(self, predictions: Sequence[_Prediction], tested: IntArray,
+                         z: FloatArray) -> BoolArray:
+        """Shadow test of the readings isolated at the previous step (others: True), one
+        call per subsystem that has such readings."""
+        out = np.ones(len(tested), dtype=bool)
+        pending = np.flatnonzero(self._readmission.pending(tested))
+        if len(pending) == 0:
+            return out
+        where = np.full(self._m, -1, dtype=np.int64)
+        where[tested[pending]] = pending
+        for g, pred in zip(self._groups, predictions, strict=True):
+            places = where[g.readings]
+            hit = places >= 0
+            if not hit.any():
+                continue
+            owners = g.lf_owner[g.rd_lf[hit]]
+            for k in np.unique(owners):
+                rd = g.readings[hit][owners == k]
+                n = g.states.shape[1]
+                out[where[rd]] = shadow_passes(
+                    g.x[k], g.P[k], g.A[k], pred.Bu[k], self._q_var * np.eye(n),
+                    self._rows(rd, n), self._readmission.previous(rd), z[rd], self.r[rd],
+                    self.chi2_alpha)
+        return out
+
+    def _update(self, g: _SizeGroup, pred: _Prediction, z: FloatArray, used: BoolArray,
+                repairs: Repairs) -> None:
+        """(7)–(8) for every LF, the master filter (9)–(10) and the reset (11)–(13)."""
+        L, n = len(g.lf_owner), g.states.shape[1]
+        keep = used[g.readings]
+        rd, lf, q = g.readings[keep], g.rd_lf[keep], g.rd_pos[keep]
+        c, r = self._coef[rd], self.r[rd]
+        gain, info = np.zeros((L, n)), np.zeros((L, n))
+        gain[lf, q] = (c / r) * c  # C' R⁻¹ C is diagonal: one reading per state and LF
+        info[lf, q] = (c / r) * z[rd]  # C' R⁻¹ z
+        lf_states = g.states[g.lf_owner]
+        Y_pred = inv_pd_stack(pred.P_lf, lf_states, repairs)
+        diag = np.arange(n)
+        Y = Y_pred.copy()
+        Y[:, diag, diag] += gain
+        Y = sym_stack(Y)
+        P_lf = inv_pd_stack(Y, lf_states, repairs)
+        x_lf = matvec_stack(P_lf, matvec_stack(Y_pred, pred.x[g.lf_owner]) + info)
+        # Master filter (9)–(10).
+        seen_states = g.states[g.seen]
+        P = inv_pd_stack(sym_stack(segment_sum(Y, g.lf_starts)), seen_states, repairs)
+        x = matvec_stack(P, segment_sum(matvec_stack(Y, x_lf), g.lf_starts))
+        inv_traces = 1.0 / np.trace(P_lf, axis1=1, axis2=2)
+        beta = inv_traces / segment_sum(inv_traces, g.lf_starts)[g.lf_seen]
+        x_new = pred.x.copy()
+        x_new[g.seen] = x
+        P_new = np.empty_like(g.A)
+        P_new[g.seen] = self._bound(g, g.seen, P, repairs)
+        P_new[g.blind] = self._bound(g, g.blind, pred.P_blind, repairs)
+        P_new.setflags(write=False)
+        g.x, g.P, g.beta = x_new, P_new, beta
+
+    def _bound(self, g: _SizeGroup, members: IntArray, P: FloatArray, repairs: Repairs
+               ) -> FloatArray:
+        """Hold the undetectable variance at the ceiling; clamp what still exceeds it."""
+        for k, basis in g.bases.items():  # the few subsystems with an N_d
+            pos = int(np.searchsorted(members, k))  # members are sorted
+            if pos < len(members) and members[pos] == k:
+                bounded, scaled = bound_subspace(P[pos], basis, self.variance_ceiling)
+                if scaled:
+                    P[pos] = bounded  # P is this step's own array
+        return clamp_stack(P, self.variance_ceiling, g.states[members], repairs)

@@ -1,0 +1,106 @@
+"""Stacked linear algebra of the federated filter: every subsystem of one size at once.
+
+The federated filter's work is thousands of tiny dense problems (a subsystem has a handful of
+states). Done one subsystem at a time the Python overhead of each NumPy call dominates, so
+the filter groups the subsystems by their number of states and runs each step on (k, n, n)
+stacks: one ``matmul``, ``cholesky`` or ``inv`` per group and operation instead of one per
+subsystem or local filter. The arithmetic per matrix is the same as
+:func:`~wsancvx.estimation.federated.time_update` and
+:func:`~wsancvx.estimation.federated.information_update`; only the rounding of the
+underlying kernels can differ (tests/test_estimation_batched.py holds the stacked filter to
+the per-subsystem oracle at 1e-12).
+
+Fallbacks stay per matrix: when a stack holds a matrix that is not numerically positive
+definite (or not finite), the stack is inverted matrix by matrix through
+:meth:`~wsancvx.estimation.numerics.Repairs.inv_pd`, which repairs and counts exactly that
+matrix.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wsancvx.estimation.numerics import CLAMP_FACTOR, Repairs, cholesky_inverse
+from wsancvx.typing import FloatArray, IntArray
+
+
+def sym_stack(M: FloatArray) -> FloatArray:
+    """(M + M') / 2 of every matrix of a (k, n, n) stack."""
+    return 0.5 * (M + np.swapaxes(M, -1, -2))
+
+
+def matvec_stack(M: FloatArray, v: FloatArray) -> FloatArray:
+    """M_i v_i for a (k, n, n) stack and a (k, n) stack."""
+    return np.asarray(np.matmul(M, v[..., None])[..., 0], dtype=float)
+
+
+def congruence_stack(A: FloatArray, P: FloatArray) -> FloatArray:
+    """A_i P_i A_i' of two (k, n, n) stacks."""
+    return np.asarray(np.matmul(np.matmul(A, P), np.swapaxes(A, -1, -2)), dtype=float)
+
+
+def inv_pd_stack(M: FloatArray, states: IntArray, repairs: Repairs) -> FloatArray:
+    """Inverse of every symmetric positive-definite matrix of a (k, n, n) stack.
+
+    Parameters
+    ----------
+    M
+        The stack.
+    states
+        (k, n) global indices of the rows of each matrix (what a repair touches).
+    repairs
+        Counter of the fallbacks: a stack with a matrix that is not numerically PD is
+        inverted matrix by matrix through :meth:`Repairs.inv_pd`.
+    """
+    if M.shape[0] == 0:
+        return M.copy()
+    S = sym_stack(M)
+    if np.all(np.isfinite(S)):
+        try:
+            return cholesky_inverse_stack(S)  # symmetric already: sym_stack is exact
+        except np.linalg.LinAlgError:
+            pass
+    return np.stack([repairs.inv_pd(m, s) for m, s in zip(M, states, strict=True)])
+
+
+def cholesky_inverse_stack(S: FloatArray) -> FloatArray:
+    """Inverse of every matrix of a symmetric (k, n, n) stack by
+    :func:`~wsancvx.estimation.numerics.cholesky_inverse` (LAPACK potrf + potrs), one call
+    per matrix.
+
+    Why not a stacked inverse: ``np.linalg.inv`` (LU) or a stacked triangular inverse round
+    differently from potrs, and the filter amplifies rounding where a covariance is
+    ill-conditioned (an unstable mode growing unobserved): relative differences from the
+    per-subsystem filter passed 1e-10 within a dozen steps. The LAPACK calls cost a few
+    microseconds each; the stacking saves the rest of the per-subsystem work.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a matrix of the stack is not numerically positive definite.
+    """
+    out = np.empty_like(S)
+    for i, M in enumerate(S):
+        out[i] = cholesky_inverse(M)
+    return out
+
+
+def clamp_stack(P: FloatArray, ceiling: float, states: IntArray, repairs: Repairs
+                ) -> FloatArray:
+    """:meth:`Repairs.clamp` of every matrix of a stack; the cheap trace test for all at once,
+    the eigen-decomposition only for the few that fail it."""
+    over = np.flatnonzero(np.trace(P, axis1=1, axis2=2) > CLAMP_FACTOR * ceiling)
+    if len(over) == 0:
+        return P
+    out = P.copy()
+    for i in over:
+        out[i] = repairs.clamp(P[i], ceiling, states[i])
+    return out
+
+
+def segment_sum(values: FloatArray, starts: IntArray) -> FloatArray:
+    """Sums of consecutive segments along axis 0 (segment s is values[starts[s]:starts[s+1]];
+    every segment is non-empty)."""
+    if len(starts) == 0:
+        return np.zeros((0, *values.shape[1:]))
+    return np.asarray(np.add.reduceat(values, starts, axis=0), dtype=float)
