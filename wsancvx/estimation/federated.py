@@ -85,6 +85,7 @@ from wsancvx.estimation.stacked import (
     inv_pd_stack,
     matvec_stack,
     segment_sum,
+    segment_total,
     sym_stack,
 )
 from wsancvx.scenario.deployment import Scenario, Subsystem
@@ -324,6 +325,7 @@ class _SizeGroup:
     index: IntArray  # (K,) subsystem numbers (scenario order)
     states: IntArray  # (K, n) global indices of each subsystem's states
     A: FloatArray  # (K, n, n) dense A_i
+    inputs: list[tuple[IntArray, FloatArray, IntArray]]  # (members, B_i stack, actuators)
     x: FloatArray  # (K, n) x_i(k|k)
     P: FloatArray  # (K, n, n) P_i(k|k) (read-only: the published blocks are views of it)
     bases: dict[int, FloatArray]  # orthonormal basis of N_d of subsystem k (d > 0 only)
@@ -332,6 +334,7 @@ class _SizeGroup:
     lf_owner: IntArray  # (L,) subsystem (0..K−1) of each LF
     lf_seen: IntArray  # (L,) position of the owner in ``seen``
     lf_starts: IntArray  # first LF of each subsystem of ``seen``
+    lf_counts: IntArray  # h_i of each subsystem of ``seen``
     beta: FloatArray  # (L,) β^j
     readings: IntArray  # (R,) indices into z of the group's readings
     rd_lf: IntArray  # (R,) LF of each reading
@@ -459,6 +462,13 @@ class FederatedKF:
         n = len(subs[0].states)
         states = np.array([sub.states for sub in subs], dtype=np.int64).reshape(len(subs), n)
         A = np.array([as_dense(sub.A) for sub in subs], dtype=float).reshape(len(subs), n, n)
+        widths = np.array([len(sub.actuators) for sub in subs], dtype=np.int64)
+        inputs = []
+        for a in np.unique(widths):  # B_i stacks need one width: group by actuator count
+            mine = np.flatnonzero(widths == a)
+            B = np.array([as_dense(subs[k].B) for k in mine], dtype=float).reshape(len(mine), n, a)
+            acts = np.array([subs[k].actuators for k in mine], dtype=np.int64).reshape(len(mine), a)
+            inputs.append((mine, B, acts))
         bases: dict[int, FloatArray] = {}
         lf_owner, readings, rd_lf, beta = [], [], [], []
         for k, i in enumerate(members):
@@ -481,10 +491,12 @@ class FederatedKF:
         P = np.array([subsystem_P0(s) for s in states], dtype=float).reshape(len(subs), n, n)
         P.setflags(write=False)
         return _SizeGroup(
-            index=members, states=states, A=A, x=x[states].reshape(len(subs), n), P=P,
+            index=members, states=states, A=A, inputs=inputs,
+            x=x[states].reshape(len(subs), n), P=P,
             bases=bases, blind=np.setdiff1d(np.arange(len(subs)), seen), seen=seen,
             lf_owner=owner, lf_seen=np.searchsorted(seen, owner),
             lf_starts=np.searchsorted(owner, seen).astype(np.int64),
+            lf_counts=np.bincount(owner, minlength=len(subs))[seen].astype(np.int64),
             beta=np.array(beta, dtype=float), readings=read,
             rd_lf=np.concatenate(rd_lf) if rd_lf else np.zeros(0, dtype=np.int64),
             rd_pos=self._position[self._pois[read]])
@@ -565,10 +577,7 @@ class FederatedKF:
         n = self.scenario.n_p
         available = np.isfinite(z) & ~self._orphan
         repairs = Repairs(n)
-        # B u restricted to a subsystem's states is B_i u_i: a subsystem's rows of B have
-        # their non-zeros in its own actuators.
-        Bu = np.asarray(self.scenario.B @ u, dtype=float).ravel()
-        predictions = [self._predict(g, Bu) for g in self._groups]
+        predictions = [self._predict(g, u) for g in self._groups]
         isolated = self._isolate(predictions, z, available)
         used = available & ~isolated
         x_pred, x_new = np.empty(n), np.empty(n)
@@ -590,10 +599,15 @@ class FederatedKF:
             repairs=repairs.count,
         )
 
-    def _predict(self, g: _SizeGroup, Bu_all: FloatArray) -> _Prediction:
+    def _predict(self, g: _SizeGroup, u: FloatArray) -> _Prediction:
         """(5)–(6) for every LF and every unseen subsystem of a group."""
         n = g.states.shape[1]
-        Bu = Bu_all[g.states]
+        # B_i u_i with each subsystem's own dense B_i (not B u of the whole network, whose
+        # sparse sums round differently: the closed loop of an unstable plant amplifies
+        # one-ulp differences of x(k|k) into other trajectories within a few dozen steps).
+        Bu = np.empty_like(g.x)
+        for members, B, actuators in g.inputs:
+            Bu[members] = matvec_stack(B, u[actuators])
         x = matvec_stack(g.A, g.x) + Bu
         eye = np.eye(n)
         A_lf = g.A[g.lf_owner]
@@ -698,10 +712,11 @@ class FederatedKF:
         x_lf = matvec_stack(P_lf, matvec_stack(Y_pred, pred.x[g.lf_owner]) + info)
         # Master filter (9)–(10).
         seen_states = g.states[g.seen]
-        P = inv_pd_stack(sym_stack(segment_sum(Y, g.lf_starts)), seen_states, repairs)
-        x = matvec_stack(P, segment_sum(matvec_stack(Y, x_lf), g.lf_starts))
-        inv_traces = 1.0 / np.trace(P_lf, axis1=1, axis2=2)
-        beta = inv_traces / segment_sum(inv_traces, g.lf_starts)[g.lf_seen]
+        starts, counts = g.lf_starts, g.lf_counts
+        P = inv_pd_stack(sym_stack(segment_sum(Y, starts, counts)), seen_states, repairs)
+        x = matvec_stack(P, segment_sum(matvec_stack(Y, x_lf), starts, counts))
+        inv_traces = 1.0 / np.trace(P_lf, axis1=1, axis2=2)  # β of trace_betas
+        beta = inv_traces / segment_total(inv_traces, starts, counts)[g.lf_seen]
         x_new = pred.x.copy()
         x_new[g.seen] = x
         P_new = np.empty_like(g.A)

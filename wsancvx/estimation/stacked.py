@@ -98,9 +98,26 @@ def clamp_stack(P: FloatArray, ceiling: float, states: IntArray, repairs: Repair
     return out
 
 
-def segment_sum(values: FloatArray, starts: IntArray) -> FloatArray:
-    """Sums of consecutive segments along axis 0 (segment s is values[starts[s]:starts[s+1]];
-    every segment is non-empty)."""
+def segment_sum(values: FloatArray, starts: IntArray, counts: IntArray) -> FloatArray:
+    """Sums of consecutive segments along axis 0 (segment s is
+    ``values[starts[s]:starts[s] + counts[s]]``; every count is positive), added left to
+    right: bit for bit Python's ``sum(segment, 0)`` (``np.add.reduceat`` adds in another
+    order)."""
     if len(starts) == 0:
         return np.zeros((0, *values.shape[1:]))
-    return np.asarray(np.add.reduceat(values, starts, axis=0), dtype=float)
+    out = values[starts].copy()
+    for j in range(1, int(counts.max())):
+        more = np.flatnonzero(counts > j)
+        out[more] += values[starts[more] + j]
+    return np.asarray(out, dtype=float)
+
+
+def segment_total(values: FloatArray, starts: IntArray, counts: IntArray) -> FloatArray:
+    """Totals of consecutive segments of a 1-D array by ``ndarray.sum`` of each segment
+    (NumPy's pairwise order, bit for bit ``segment.sum()``), segments of one length at
+    once."""
+    out = np.zeros(len(starts))
+    for h in np.unique(counts):
+        mine = np.flatnonzero(counts == h)
+        out[mine] = values[starts[mine][:, None] + np.arange(h)].sum(axis=1)
+    return out
