@@ -503,7 +503,8 @@ class FederatedKF:
 
     def _block_layout(self) -> list[tuple[int, list[tuple[int, int, IntArray]]]]:
         """For each estimation block: its size and the (group, subsystem, places) of its
-        subsystems (subsystems of one block are independent: their cross terms are 0)."""
+        subsystems (subsystems of one block are independent: their cross terms are 0;
+        no places: the block is that one subsystem in its own order)."""
         n = self.scenario.n_p
         block_of = np.empty(n, dtype=np.int64)
         position = np.empty(n, dtype=np.int64)
@@ -519,6 +520,9 @@ class FederatedKF:
                     raise EstimationError("blocks", f"subsystem {int(g.index[k])} spans "
                                           f"blocks {blocks.tolist()}")
                 parts[int(blocks[0])][1].append((gi, k, position[states]))
+        for size, members in parts:  # an empty "places" marks a block that is one subsystem
+            if len(members) == 1 and np.array_equal(members[0][2], np.arange(size)):
+                members[0] = (members[0][0], members[0][1], np.zeros(0, dtype=np.int64))
         return parts
 
     def _covariance(self) -> BlockCovariance:
@@ -526,11 +530,9 @@ class FederatedKF:
         read-only view of its group's stack."""
         out = []
         for size, members in self._block_parts:
-            if len(members) == 1:
-                gi, k, where = members[0]
-                if np.array_equal(where, np.arange(size)):
-                    out.append(self._groups[gi].P[k])
-                    continue
+            if not members[0][2].size:  # the block is one subsystem, in its own order
+                out.append(self._groups[members[0][0]].P[members[0][1]])
+                continue
             P = np.zeros((size, size))
             for gi, k, where in members:
                 P[np.ix_(where, where)] = self._groups[gi].P[k]

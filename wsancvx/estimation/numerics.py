@@ -47,11 +47,12 @@ def symmetrize(M: FloatArray) -> FloatArray:
     return 0.5 * (M + M.T)
 
 
-def cholesky_inverse(S: FloatArray) -> FloatArray:
+def cholesky_inverse(S: FloatArray, eye: FloatArray | None = None) -> FloatArray:
     """Inverse of a symmetric matrix through its lower Cholesky factor (LAPACK potrf and
     potrs: what scipy's cho_factor / cho_solve call, without their per-call checks, which
     cost more than the factorisation of the small blocks a filter step inverts by the
-    thousand).
+    thousand). ``eye`` is the identity of S's size when the caller has one (inverting a
+    stack of matrices of one size).
 
     Raises
     ------
@@ -61,7 +62,7 @@ def cholesky_inverse(S: FloatArray) -> FloatArray:
     c, info = dpotrf(S, lower=1, clean=0)
     if info != 0:
         raise np.linalg.LinAlgError(f"potrf: info {info} (not positive definite)")
-    x, info = dpotrs(c, np.eye(S.shape[0]), lower=1)
+    x, info = dpotrs(c, np.eye(S.shape[0]) if eye is None else eye, lower=1)
     if info != 0:  # pragma: no cover - potrs fails only on invalid arguments
         raise np.linalg.LinAlgError(f"potrs: info {info}")
     return symmetrize(x)

@@ -80,8 +80,9 @@ def cholesky_inverse_stack(S: FloatArray) -> FloatArray:
         When a matrix of the stack is not numerically positive definite.
     """
     out = np.empty_like(S)
+    eye = np.eye(S.shape[-1])
     for i, M in enumerate(S):
-        out[i] = cholesky_inverse(M)
+        out[i] = cholesky_inverse(M, eye)
     return out
 
 

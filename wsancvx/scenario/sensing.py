@@ -34,12 +34,14 @@ def measure(scenario: Scenario, x: FloatArray, rng: np.random.Generator) -> Floa
     With Table I's R = r_var I the draws are those of every earlier version (same seed,
     same readings).
     """
-    H = scenario.measurement_matrix()
+    _, pois = scenario.measurement_pairs()
     cfg = scenario.config
     scale = (np.sqrt(cfg.r_var) if cfg.sensor_r_var is None
              else np.sqrt(reading_variances(scenario)))
-    noise = rng.normal(0.0, scale, size=H.shape[0])
-    return H @ np.asarray(x, dtype=float) + noise
+    noise = rng.normal(0.0, scale, size=len(pois))
+    # H x of measurement_matrix() without forming it (m × n_p dense): every row of H has
+    # one non-zero, so the product is c_p^j x_p, bit for bit.
+    return np.asarray(scenario.C.data * np.asarray(x, dtype=float)[pois] + noise, dtype=float)
 
 
 def hold_input(scenario: Scenario, target: FloatArray | None = None) -> FloatArray:
