@@ -470,7 +470,10 @@ class FederatedKF:
             acts = np.array([subs[k].actuators for k in mine], dtype=np.int64).reshape(len(mine), a)
             inputs.append((mine, B, acts))
         bases: dict[int, FloatArray] = {}
-        lf_owner, readings, rd_lf, beta = [], [], [], []
+        lf_owner: list[int] = []
+        beta: list[float] = []
+        readings: list[IntArray] = []
+        rd_lf: list[IntArray] = []
         for k, i in enumerate(members):
             vecs = vectors[int(i)]
             # N_d with every reading the subsystem can get (readings of orphaned sensors too:
