@@ -46,6 +46,11 @@ Block storage
     n_p × n_p matrix and no dense measurement matrix is formed, so memory grows with the
     blocks, not with the network.
 
+Stacked steps
+    The subsystems of one size are filtered together as (k, n, n) stacks
+    (:mod:`wsancvx.estimation.stacked`); between steps an LF's state is its subsystem's reset
+    values, so only β^j is kept per LF. C' R⁻¹ C is diagonal (one reading per state and LF).
+
 Missing readings
     NaN entries of z (lost packets) and readings whose sensor has no working actuator are
     dropped before the update; z = 0 (the paper's fault model) is left to the χ² detector.

@@ -4,11 +4,12 @@ The federated filter's work is thousands of tiny dense problems (a subsystem has
 states). Done one subsystem at a time the Python overhead of each NumPy call dominates, so
 the filter groups the subsystems by their number of states and runs each step on (k, n, n)
 stacks: one ``matmul``, ``cholesky`` or ``inv`` per group and operation instead of one per
-subsystem or local filter. The arithmetic per matrix is the same as
+subsystem or local filter. Every operation rounds as its per-matrix counterpart in
 :func:`~wsancvx.estimation.federated.time_update` and
-:func:`~wsancvx.estimation.federated.information_update`; only the rounding of the
-underlying kernels can differ (tests/test_estimation_batched.py holds the stacked filter to
-the per-subsystem oracle at 1e-12).
+:func:`~wsancvx.estimation.federated.information_update` (stacked ``matmul`` runs the same
+BLAS product per matrix; inverses stay LAPACK calls per matrix; segment sums add left to
+right), so the stacked filter reproduces the per-subsystem one bit for bit
+(tests/test_estimation_batched.py holds it to the oracle at 1e-12).
 
 Fallbacks stay per matrix: when a stack holds a matrix that is not numerically positive
 definite (or not finite), the stack is inverted matrix by matrix through
