@@ -70,6 +70,44 @@ def _product_operand(matrix: sparse.csr_array) -> FloatArray | sparse.csr_array:
     return matrix.toarray() if rows * cols <= DENSE_ENTRIES else matrix
 
 
+Operand = FloatArray | sparse.csr_array
+#: B's product operands (B_op, B_op_T) for the last few B objects, keyed on the object's
+#: identity: a closed loop builds a new instance every step around the same B, and forming
+#: B' costs more (~50 µs, scipy's conversions) than a small step's compiled solve.
+_OPERANDS: dict[int, tuple[sparse.csr_array, tuple[bytes, ...], Operand, Operand]] = {}
+_OPERANDS_KEPT = 8
+
+
+def _csr_snapshot(matrix: sparse.csr_array) -> tuple[bytes, ...]:
+    """The shape and CSR arrays of a matrix by value (what its operands derive from)."""
+    return (np.asarray(matrix.shape, dtype=np.int64).tobytes(), matrix.indptr.tobytes(),
+            matrix.indices.tobytes(), matrix.data.tobytes())
+
+
+def _operands(B: sparse.csr_array) -> tuple[Operand, Operand]:
+    """(B_op, B_op_T) of B, shared with earlier instances holding the same B object.
+
+    A hit needs the same object *and* the same CSR arrays by value (a byte comparison, a
+    few µs at n_a = 3000), so an array changed in place is never served stale operands.
+    The shared dense operands are read-only.
+    """
+    snapshot = _csr_snapshot(B)
+    hit = _OPERANDS.get(id(B))
+    if hit is not None and hit[0] is B and hit[1] == snapshot:
+        return hit[2], hit[3]
+    op = _product_operand(B)
+    if isinstance(op, np.ndarray):
+        op.flags.writeable = False
+        op_T = np.ascontiguousarray(op.T)
+        op_T.flags.writeable = False
+    else:
+        op_T = sparse.csr_array(B.T)
+    if len(_OPERANDS) >= _OPERANDS_KEPT:
+        _OPERANDS.pop(next(iter(_OPERANDS)))
+    _OPERANDS[id(B)] = (B, snapshot, op, op_T)  # holding B keeps its id from being reused
+    return op, op_T
+
+
 def _sparse_matrix(name: str, value: Any, shape: tuple[int, int] | None
                    ) -> sparse.csr_array:
     """A finite float64 CSR matrix in canonical form (sorted indices, no duplicates, no
@@ -558,13 +596,14 @@ class PrimalProblem:
 
     @cached_property
     def B_op(self) -> FloatArray | sparse.csr_array:
-        """B for products: dense when small, else sparse (a step is then linear in n_a)."""
-        return _product_operand(self.B)
+        """B for products: dense when small, else sparse (a step is then linear in n_a);
+        shared by the instances built around the same B (see :func:`_operands`)."""
+        return _operands(self.B)[0]
 
     @cached_property
     def B_op_T(self) -> FloatArray | sparse.csr_array:
-        """The transpose of :attr:`B_op`."""
-        return _product_operand(sparse.csr_array(self.B.T))
+        """The transpose of :attr:`B_op` (shared like it)."""
+        return _operands(self.B)[1]
 
     @cached_property
     def objective_hessian_sparse(self) -> sparse.csr_array:
