@@ -126,7 +126,7 @@ def count_broadcast(step: Any, phase: str, active: BoolArray,
 
 def local_data(layout: Layout, problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
     """q = B'c per actuator and c'c per subsystem (the constant of its control error)."""
-    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
+    q = 0.5 * problem.offset_gradient  # B'c exactly (2 B'c is shared with the certificate)
     valid = layout.state_label >= 0
     cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
                      minlength=layout.n_sub)
