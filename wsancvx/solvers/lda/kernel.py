@@ -202,17 +202,17 @@ def _exchange(u: FloatArray, views: FloatArray, loss: float, stream: NDArray[np.
 def _inner(P: FloatArray, D: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray,
            C: FloatArray, lam: FloatArray, u: FloatArray, views: FloatArray, s: Record,
            loss: float, stream: NDArray[np.uint64], nb_ptr: IntArray, nb_idx: IntArray,
-           cnt: IntArray, pu: FloatArray) -> int:
+           cnt: IntArray, pu: FloatArray, scratch: FloatArray) -> int:
     """The inner layer: rounds of exact local minimisation until no output moves and (on
-    lossy links) every view is current; u and views in place (``pu``: work space).
-    Returns the rounds."""
+    lossy links) every view is current; u and views in place (``pu`` (k) and ``scratch``
+    (2 k): work space). Returns the rounds."""
     k, m = u.shape[0], lam.shape[0]
     lossy = loss > 0.0
-    mu = np.zeros(k)
+    mu, new = scratch[:k], scratch[k:2 * k]
     for j in range(k):
+        mu[j] = 0.0
         for r in range(m):
             mu[j] += lam[r] * C[r, j]
-    new = np.empty(k)
     rounds = 0
     for _ in range(s.max_inner):
         _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu)
@@ -665,24 +665,32 @@ def _reply(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], active: boo
 
 
 @njit(cache=True)
+def _work_size(m: int, k: int) -> int:
+    """Floats of a subsystem's work space in :func:`_subsystem` (m rows, k members): the
+    accepted and trial row terms (m × k each), eight k-vectors and two m-vectors."""
+    return 2 * m * k + 8 * k + 2 * m
+
+
+@njit(cache=True)
 def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: FloatArray,
                hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray, s: Record,
                const: Record, loss: float, stream: NDArray[np.uint64], cnt: IntArray,
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
-               waiting: NDArray[np.bool_], pu: FloatArray
-               ) -> tuple[int, int, bool, float, float]:
+               waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
+               rpa: IntArray, work: FloatArray) -> tuple[int, int, bool, float, float]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
-    in place. views and views_t (k × k on lossy links, else 0 × 0), waiting and pu (k) are
-    work space, allocated once per size class (an allocation costs about as much as a
-    subsystem's inner round). Returns outer and inner iterations, whether it certified,
-    gap and violation.
+    in place. views and views_t (k × k on lossy links, else 0 × 0), waiting, pu, in_row and
+    rpa (k) and work (:func:`_work_size`) are work space, allocated once per size class (an
+    allocation costs about as much as a subsystem's inner round). Returns outer and inner
+    iterations, whether it certified, gap and violation.
     """
     m, k = C.shape
     lossy = loss > 0.0
-    in_row = np.zeros(k, dtype=np.bool_)
-    rpa = np.zeros(k, dtype=np.int64)  # rows per actuator: row terms in its bundle
+    # rpa: rows per actuator, the row terms in its bundle
+    for j in range(k):
+        in_row[j], rpa[j] = False, 0
     for j in range(k):
         for r in range(m):
             if C[r, j] > 0:
@@ -693,10 +701,15 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     for r in range(views.shape[0]):
         views[r, :] = u
     nb_ptr, nb_idx = _neighbours(P)
-    terms, curv = np.zeros((m, k)), np.zeros(k)
-    status, g = np.zeros(k), np.zeros(m)
+    work[:_work_size(m, k)] = 0.0
+    terms, trial_terms = work[:m * k].reshape((m, k)), work[m * k:2 * m * k].reshape((m, k))
+    rest = work[2 * m * k:]
+    curv, status, trial_grad = rest[:k], rest[k:2 * k], rest[2 * k:3 * k]
+    trial_curv, trial_status, u_t = rest[3 * k:4 * k], rest[4 * k:5 * k], rest[5 * k:6 * k]
+    scratch = rest[6 * k:8 * k]
+    g, trial_g = rest[8 * k:8 * k + m], rest[8 * k + m:8 * k + 2 * m]
     inner = _inner(P, D, q, lo, hi, C, lam, u, views, s, loss, stream, nb_ptr, nb_idx, cnt,
-                   pu)
+                   pu, scratch)
     outer = 1
     _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu)
     R, gap, viol = _evaluate(P, q, cc, lo, hi, C, lam, u, pu, in_row, terms, grad, curv,
@@ -705,17 +718,15 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     done = gap <= s.tol_gap and viol <= s.tol_violation
     extend = True
     rho = s.rho0
-    trial_terms, trial_grad, trial_curv = np.zeros((m, k)), np.zeros(k), np.zeros(k)
-    trial_status, trial_g = np.zeros(k), np.zeros(m)
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
                               rho, extend, const)
         _reply(rpa, cnt, waiting, True, loss, stream)
-        u_t = u.copy()
+        u_t[:] = u
         views_t[:, :] = views
         inner += _inner(P, D, q, lo, hi, C, proposal, u_t, views_t, s, loss, stream, nb_ptr,
-                        nb_idx, cnt, pu)
+                        nb_idx, cnt, pu, scratch)
         outer += 1
         _peer_products(P, u_t, views_t, lossy, nb_ptr, nb_idx, pu)
         R_t, gap_t, viol_t = _evaluate(P, q, cc, lo, hi, C, proposal, u_t, pu, in_row,
@@ -769,27 +780,41 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     waiting, pu = np.zeros(n, dtype=np.bool_), np.zeros(n)
     n_views = n if loss > 0.0 else 0
     views, views_t = np.empty((n_views, n_views)), np.empty((n_views, n_views))
+    # every subsystem's arrays are carved from buffers sized for the class's largest
+    m_max = 0
+    for s_pos in range(gidx.shape[0]):
+        m_max = max(m_max, row_ptr[sub[s_pos] + 1] - row_ptr[sub[s_pos]])
+    local = np.empty(m_max * n + m_max + 5 * n)
+    work = np.empty(_work_size(m_max, n))
+    counters = np.empty(n * _COLUMNS, dtype=np.int64)
+    in_row, rpa = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.int64)
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
         first, m = row_ptr[g_sub], row_ptr[g_sub + 1] - row_ptr[g_sub]
-        C = np.zeros((m, k))
-        lam_s = np.empty(m)
+        C = local[:m * k].reshape((m, k))
+        C[:, :] = 0.0
+        rest = local[m * k:]
+        lam_s, lo_s, hi_s = rest[:m], rest[m:m + k], rest[m + k:m + 2 * k]
+        q_s, u_s, grad_s = rest[m + 2 * k:m + 3 * k], rest[m + 3 * k:m + 4 * k], \
+            rest[m + 4 * k:m + 5 * k]
         for a in range(m):
             pos = row_order[first + a]
             r = rows[pos]
             for e in range(indptr[r], indptr[r + 1]):
                 C[a, act_local[cols[e]]] = values[e] / budget[r]
             lam_s[a] = max(lam0[pos], 0.0)
-        lo_s, hi_s, q_s, u_s = lo[idx], hi[idx], q[idx], u0[idx]
-        grad_s = np.zeros(k)
-        cnt = np.zeros((k, _COLUMNS), dtype=np.int64)
+        for j in range(k):
+            lo_s[j], hi_s[j], q_s[j], u_s[j] = lo[idx[j]], hi[idx[j]], q[idx[j]], u0[idx[j]]
+            grad_s[j] = 0.0
+        cnt = counters[:k * _COLUMNS].reshape((k, _COLUMNS))
+        cnt[:, :] = 0
         stream[0], stream[1] = _stream_key(seed, solve, np.uint64(g_sub)), 0
         k_views = k if loss > 0.0 else 0
         result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
-                            waiting[:k], pu[:k])
+                            waiting[:k], pu[:k], in_row[:k], rpa[:k], work)
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result
         for a in range(m):
             lam[row_order[first + a]] = lam_s[a]
