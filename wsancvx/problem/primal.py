@@ -74,14 +74,14 @@ Operand = FloatArray | sparse.csr_array
 #: B's product operands (B_op, B_op_T) for the last few B objects, keyed on the object's
 #: identity: a closed loop builds a new instance every step around the same B, and forming
 #: B' costs more (~50 µs, scipy's conversions) than a small step's compiled solve.
-_OPERANDS: dict[int, tuple[sparse.csr_array, tuple[bytes, ...], Operand, Operand]] = {}
+_OPERANDS: dict[int, tuple[sparse.csr_array, tuple[Any, ...], Operand, Operand]] = {}
 _OPERANDS_KEPT = 8
 
 
-def _csr_snapshot(matrix: sparse.csr_array) -> tuple[bytes, ...]:
+def _csr_snapshot(matrix: sparse.csr_array) -> tuple[Any, ...]:
     """The shape and CSR arrays of a matrix by value (what its operands derive from)."""
-    return (np.asarray(matrix.shape, dtype=np.int64).tobytes(), matrix.indptr.tobytes(),
-            matrix.indices.tobytes(), matrix.data.tobytes())
+    return (matrix.shape, matrix.indptr.tobytes(), matrix.indices.tobytes(),
+            matrix.data.tobytes())
 
 
 def _operands(B: sparse.csr_array) -> tuple[Operand, Operand]:
@@ -598,12 +598,17 @@ class PrimalProblem:
     def B_op(self) -> FloatArray | sparse.csr_array:
         """B for products: dense when small, else sparse (a step is then linear in n_a);
         shared by the instances built around the same B (see :func:`_operands`)."""
-        return _operands(self.B)[0]
+        return self._B_operands[0]
 
     @cached_property
     def B_op_T(self) -> FloatArray | sparse.csr_array:
         """The transpose of :attr:`B_op` (shared like it)."""
-        return _operands(self.B)[1]
+        return self._B_operands[1]
+
+    @cached_property
+    def _B_operands(self) -> tuple[Operand, Operand]:
+        """(B_op, B_op_T), looked up once per instance."""
+        return _operands(self.B)
 
     @cached_property
     def objective_hessian_sparse(self) -> sparse.csr_array:

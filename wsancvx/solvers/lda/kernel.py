@@ -854,7 +854,7 @@ def run_step(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: Floa
     indptr, cols, values, budget = problem.delay_csr
     run = Run.empty(n_a, n_sub, len(rows))
     grad = run.grad = np.zeros(n_a)
-    start = np.clip(u0, lo, hi)
+    start = np.minimum(np.maximum(u0, lo), hi)  # np.clip's result, without its wrapper
     seed, index = np.uint64(channel.seed), np.uint64(solve % 2**64)
     s, const = as_record(settings), as_record(CONSTANTS)
     for cls in layout.classes:
