@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -70,7 +70,7 @@ def _product_operand(matrix: sparse.csr_array) -> FloatArray | sparse.csr_array:
     return matrix.toarray() if rows * cols <= DENSE_ENTRIES else matrix
 
 
-Operand = FloatArray | sparse.csr_array
+Operand: TypeAlias = FloatArray | sparse.csr_array
 #: B's product operands (B_op, B_op_T) for the last few B objects, keyed on the object's
 #: identity: a closed loop builds a new instance every step around the same B, and forming
 #: B' costs more (~50 µs, scipy's conversions) than a small step's compiled solve.
