@@ -48,15 +48,27 @@ def _ledger(layout: Layout, run: Run) -> Ledger:
     return ledger
 
 
-def _previous_multipliers(warm_start: SolveResult | None) -> dict[int, float]:
-    """POI -> normalised multiplier λ̂ from a previous result of an LDA method."""
-    if warm_start is None:
-        return {}
-    state = warm_start.extras.get("lda_state")
+def _previous_multipliers(warm_start: SolveResult | None, pois: IntArray,
+                          default: FloatArray) -> FloatArray:
+    """λ̂ of each POI in ``pois`` from a previous result of an LDA method (its ``lda_state``
+    pairs POI -> normalised multiplier; the last pair of a POI counts), ``default`` where
+    the result has none."""
+    state = None if warm_start is None else warm_start.extras.get("lda_state")
     if not isinstance(state, dict):
-        return {}
-    return {int(p): float(v) for p, v in zip(state.get("poi", []), state.get("lam_hat", []),
-                                                strict=False)}
+        return default
+    known_poi, known_lam = list(state.get("poi", [])), list(state.get("lam_hat", []))
+    count = min(len(known_poi), len(known_lam))
+    if not count:
+        return default
+    known = np.asarray(known_poi[:count], dtype=np.int64)
+    values = np.asarray(known_lam[:count], dtype=np.float64)
+    order = np.argsort(known, kind="stable")  # equal POIs keep their order: last is latest
+    position = np.searchsorted(known[order], pois, side="right") - 1
+    found = position >= 0
+    found[found] = known[order[position[found]]] == pois[found]
+    out = np.array(default, dtype=np.float64)
+    out[found] = values[order[position[found]]]
+    return out
 
 
 def _state(problem: PrimalProblem, lam_delay: FloatArray) -> dict[str, list[Any]]:
@@ -221,9 +233,7 @@ class LDAMethod(Method):
             remembered[known] = self._memory[pois[known]]
         if warm.extras.get("lda_state") is self._last_state:
             return remembered  # our own last result: the memory holds its values already
-        previous = _previous_multipliers(warm)
-        return np.array([previous.get(int(p), r) for p, r in zip(pois, remembered,
-                                                                  strict=True)])
+        return _previous_multipliers(warm, pois, remembered)
 
 
 class PaperLDAMethod(Method):
