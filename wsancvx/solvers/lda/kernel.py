@@ -136,19 +136,22 @@ def _argmin(a: float, beta: float, mu: float, lo: float, hi: float, start: float
 
 
 @njit(cache=True)
-def _neighbours(P: FloatArray) -> tuple[IntArray, IntArray]:
+def _neighbours(P: FloatArray, ptr_work: IntArray, idx_work: IntArray
+                ) -> tuple[IntArray, IntArray]:
     """Each actuator's coupled neighbours, the off-diagonal non-zeros of its row of P
     (actuators that share a POI), as CSR lists (ascending): the only outputs its update
-    reads, so the only ones it is sent."""
+    reads, so the only ones it is sent. Written into (views of) the work arrays, of at
+    least k + 1 and k² entries."""
     k = P.shape[0]
-    ptr = np.zeros(k + 1, dtype=np.int64)
+    ptr = ptr_work[:k + 1]
+    ptr[0] = 0
     for j in range(k):
         deg = 0
         for i in range(k):
             if i != j and P[j, i] != 0.0:
                 deg += 1
         ptr[j + 1] = ptr[j] + deg
-    idx = np.empty(ptr[k], dtype=np.int64)
+    idx = idx_work[:ptr[k]]
     for j in range(k):
         pos = ptr[j]
         for i in range(k):
@@ -677,18 +680,19 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                const: Record, loss: float, stream: NDArray[np.uint64], cnt: IntArray,
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
                waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
-               rpa: IntArray, work: FloatArray) -> tuple[int, int, bool, float, float]:
+               rpa_work: IntArray, work: FloatArray) -> tuple[int, int, bool, float, float]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
-    in place. views and views_t (k × k on lossy links, else 0 × 0), waiting, pu, in_row and
-    rpa (k) and work (:func:`_work_size`) are work space, allocated once per size class (an
-    allocation costs about as much as a subsystem's inner round). Returns outer and inner
-    iterations, whether it certified, gap and violation.
+    in place. views and views_t (k × k on lossy links, else 0 × 0), waiting, pu and in_row
+    (k), rpa_work (rows per actuator, then the neighbour lists: at least 2 k + 1 + k²) and
+    work (:func:`_work_size`) are work space, allocated once per size class (an allocation
+    costs about as much as a subsystem's inner round). Returns outer and inner iterations,
+    whether it certified, gap and violation.
     """
     m, k = C.shape
     lossy = loss > 0.0
-    # rpa: rows per actuator, the row terms in its bundle
+    rpa = rpa_work[:k]  # rows per actuator: the row terms in its bundle
     for j in range(k):
         in_row[j], rpa[j] = False, 0
     for j in range(k):
@@ -700,7 +704,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     # current)
     for r in range(views.shape[0]):
         views[r, :] = u
-    nb_ptr, nb_idx = _neighbours(P)
+    nb_ptr, nb_idx = _neighbours(P, rpa_work[k:], rpa_work[2 * k + 1:])
     work[:_work_size(m, k)] = 0.0
     terms, trial_terms = work[:m * k].reshape((m, k)), work[m * k:2 * m * k].reshape((m, k))
     rest = work[2 * m * k:]
@@ -787,7 +791,8 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     local = np.empty(m_max * n + m_max + 5 * n)
     work = np.empty(_work_size(m_max, n))
     counters = np.empty(n * _COLUMNS, dtype=np.int64)
-    in_row, rpa = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.int64)
+    in_row = np.empty(n, dtype=np.bool_)
+    rpa_work = np.empty(2 * n + 1 + n * n, dtype=np.int64)
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
@@ -814,7 +819,7 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
         result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
-                            waiting[:k], pu[:k], in_row[:k], rpa[:k], work)
+                            waiting[:k], pu[:k], in_row[:k], rpa_work, work)
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result
         for a in range(m):
             lam[row_order[first + a]] = lam_s[a]
