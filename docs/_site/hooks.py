@@ -29,7 +29,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from mkdocs.structure.files import File, Files
+from mkdocs.structure.files import File, Files, InclusionLevel
 
 ROOT = Path(__file__).resolve().parents[2]
 LOG = logging.getLogger("mkdocs.hooks.wsancvx")
@@ -263,7 +263,10 @@ def on_files(files: Files, config: Any) -> Files:
     files.append(_generated(config, "reproduction.md", reproduction_page()))
     for figure in _results_figures():
         if (ROOT / figure).is_file():
-            files.append(_generated(config, figure, (ROOT / figure).read_bytes()))
+            drawn = _generated(config, figure, (ROOT / figure).read_bytes())
+            if figure.endswith(".md"):  # a suite's table, linked from its report
+                drawn.inclusion = InclusionLevel.NOT_IN_NAV
+            files.append(drawn)
     if os.environ.get("WSANCVX_DOCS_NOTEBOOKS", "1") != "0":
         _add_notebooks(files, config)
     return files
@@ -279,6 +282,10 @@ def _add_notebooks(files: Files, config: Any) -> None:
                 files.append(_generated(config, f"notebooks/{name}", data))
 
 
+#: "[" right after "]": Markdown would read "[a][b]" as a reference link to "b".
+ADJACENT_BRACKET = re.compile(r"(?<=\])\[")
+
+
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Files) -> str:
     """Drop the generated-block markers, re-root links to the snapshot, and re-point the
     generated reports' figure links (see :func:`rewrite_results_links`)."""
@@ -288,7 +295,11 @@ def on_page_markdown(markdown: str, page: Any, config: Any, files: Files) -> str
     # Provenance blocks link the snapshot from the repository root (``../docs/generated/``
     # from ``docs/``, right on GitHub); in the site ``docs/`` is the root.
     markdown = markdown.replace("](" + "../" * (depth + 1) + "docs/", "](" + "../" * depth)
-    if not uri.startswith("generated/"):
+    if not uri.startswith(("generated/", "results/")):
+        return markdown
+    # instance names such as paper[n_a=100][n_p=100] are not reference links
+    markdown = ADJACENT_BRACKET.sub(r"\\[", markdown)
+    if uri.startswith("results/"):
         return markdown
     present = {f.src_uri for f in files if f.src_uri.startswith("results/")}
     return rewrite_results_links(markdown, present, depth=depth)
