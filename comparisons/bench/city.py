@@ -55,7 +55,7 @@ QUICK_SIZES = (30, 100, 300)
 STAGES = ("build", "instance", "lda", "clarabel", "ipopt", "loop", "dask")
 #: The time each stage's figure line shows, with its label.
 TIMES = {"build": ("build_s", "scenario build"), "instance": ("io_s", "instance write + read"),
-         "lda": ("warm_s", "lda warm step"), "clarabel": ("solve_s", "Clarabel solve"),
+         "lda": ("warm_s", "lda warm step"), "clarabel": ("solve_s", "Clarabel solve (via CVXPY)"),
          "ipopt": ("solve_s", "Ipopt solve"), "loop": ("loop_s", "closed loop (FKF + lda)"),
          "dask": ("dask_s", "lda warm step on Dask (2 workers)")}
 
@@ -323,7 +323,7 @@ def figure(results: dict[str, dict[int, Any]], path: Path) -> None:
 
     from comparisons.report import save_figure
 
-    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(12, 4.8))
+    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(12, 6.4))
     for stage, (key, label) in TIMES.items():
         for ax, metric in ((ax_t, key), (ax_m, "rss_mb")):
             points = series(results, stage, metric)
@@ -339,7 +339,10 @@ def figure(results: dict[str, dict[int, Any]], path: Path) -> None:
              title="Peak RSS against network size")
     for ax in (ax_t, ax_m):
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        # below the axes: inside, the legend hides the lines it names
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+                  frameon=False)
+    fig.tight_layout()
     save_figure(fig, path.parent, path.stem)
 
 
