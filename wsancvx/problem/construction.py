@@ -205,7 +205,8 @@ def _trusted_parts(scenario: Scenario, A: FloatArray, B: FloatArray,
 
 def _validated(scenario: Scenario) -> bool:
     """Whether the scenario's constant parts passed the constructor's checks once (memoised
-    on the scenario object; the first step of a scenario pays them)."""
+    in a small module table of the last scenarios seen, checked by identity; the first step
+    of a scenario pays them)."""
     hit = _VALIDATED.get(id(scenario))
     if hit is not None and hit[0] is scenario:
         return True

@@ -302,21 +302,10 @@ def write_npz(problem: Any) -> bytes:
 
 def _integers(name: str, value: Any, length: int | None = None) -> NDArray[np.int64]:
     """A 1-D integer array (JSON integers or an integer ``.npy``), or raise naming the field."""
-    if isinstance(value, list):
-        if any(isinstance(v, bool) or not isinstance(v, int) for v in value):
-            raise ProblemError(name, "expected a list of integers")
-        array = np.asarray(value, dtype=np.int64) if value else np.zeros(0, dtype=np.int64)
-    elif isinstance(value, np.ndarray):
-        if value.dtype.kind not in "iu":
-            raise ProblemError(name, f"expected integers, got dtype {value.dtype}")
-        array = value.astype(np.int64)
-    else:
+    if isinstance(value, list) and any(isinstance(v, bool) or not isinstance(v, int)
+                                       for v in value):
         raise ProblemError(name, "expected a list of integers")
-    if array.ndim != 1:
-        raise ProblemError(name, f"expected a 1-D array, got {array.ndim} dimensions")
-    if length is not None and len(array) != length:
-        raise ProblemError(name, f"expected {length} integers, got {len(array)}")
-    return array
+    return _vector(name, value, length, np.int64, "iu", "integers")
 
 
 def _floats(name: str, value: Any, length: int | None = None) -> NDArray[np.float64]:
@@ -324,17 +313,25 @@ def _floats(name: str, value: Any, length: int | None = None) -> NDArray[np.floa
     by the problem's validation, or by :func:`_csr_matrix` for matrix entries."""
     if isinstance(value, list):
         _check_numbers(value, name, 1)
-        array = np.asarray(value, dtype=np.float64) if value else np.zeros(0)
+    return _vector(name, value, length, np.float64, "fiu", "numbers")
+
+
+def _vector(name: str, value: Any, length: int | None, dtype: Any, kinds: str,
+            what: str) -> Any:
+    """``value`` (a checked JSON list or an ``.npy`` array of a dtype kind in ``kinds``) as
+    a 1-D array of ``dtype`` of ``length`` entries, or raise naming the field."""
+    if isinstance(value, list):
+        array = np.asarray(value, dtype=dtype) if value else np.zeros(0, dtype=dtype)
     elif isinstance(value, np.ndarray):
-        if value.dtype.kind not in "fiu":
-            raise ProblemError(name, f"expected numbers, got dtype {value.dtype}")
-        array = value.astype(np.float64)
+        if value.dtype.kind not in kinds:
+            raise ProblemError(name, f"expected {what}, got dtype {value.dtype}")
+        array = value.astype(dtype)
     else:
-        raise ProblemError(name, "expected a list of numbers")
+        raise ProblemError(name, f"expected a list of {what}")
     if array.ndim != 1:
         raise ProblemError(name, f"expected a 1-D array, got {array.ndim} dimensions")
     if length is not None and len(array) != length:
-        raise ProblemError(name, f"expected {length} numbers, got {len(array)}")
+        raise ProblemError(name, f"expected {length} {what}, got {len(array)}")
     return array
 
 

@@ -877,12 +877,16 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
 
 
 @njit(cache=True)
-def _to_head(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], loss: float,
-             stream: NDArray[np.uint64], const: Record) -> None:
-    """Each non-head member sends its bundle to the head (slot 0), resent until it arrives.
+def _head_exchange(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], uplink: bool,
+                   per_row: int, fixed: int, loss: float, stream: NDArray[np.uint64]
+                   ) -> None:
+    """One message between the head (slot 0) and each other member, resent until it
+    arrives; every attempt is counted. Member j's message has ``per_row`` floats per row it
+    is in (``rpa[j]``) plus ``fixed``; ``uplink``: members to the head, else head to members.
 
-    The head's decisions and its certificate need every member's current values, so a lost
-    bundle is sent again in the next round; every attempt is counted.
+    The head's decisions and its certificate need every member's current values, and every
+    member works with the head's current multipliers, so a lost message is sent again in
+    the next round.
     """
     k = rpa.shape[0]
     left = k - 1
@@ -892,40 +896,30 @@ def _to_head(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], loss: flo
         for j in range(1, k):
             if not waiting[j]:
                 continue
-            floats = rpa[j] + const.bundle_fixed_floats
-            cnt[j, _OUT] += 1
-            cnt[j, _OUT + 1] += floats
+            floats = per_row * rpa[j] + fixed
+            sender, receiver = (j, 0) if uplink else (0, j)
+            cnt[sender, _OUT] += 1
+            cnt[sender, _OUT + 1] += floats
             if _arrives(stream, loss):
-                cnt[0, _OUT + 2] += 1
-                cnt[0, _OUT + 3] += floats
+                cnt[receiver, _OUT + 2] += 1
+                cnt[receiver, _OUT + 3] += floats
                 waiting[j] = False
                 left -= 1
 
 
 @njit(cache=True)
+def _to_head(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], loss: float,
+             stream: NDArray[np.uint64], const: Record) -> None:
+    """Each non-head member sends its bundle (its row terms and the fixed floats) to the
+    head."""
+    _head_exchange(rpa, cnt, waiting, True, 1, const.bundle_fixed_floats, loss, stream)
+
+
+@njit(cache=True)
 def _reply(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], active: bool,
            loss: float, stream: NDArray[np.uint64]) -> None:
-    """The head answers each member: its rows' multipliers, or a stop notice (no floats).
-
-    Lost answers are sent again in the next round until they arrive, so every member works
-    with the head's current multipliers.
-    """
-    k = rpa.shape[0]
-    left = k - 1
-    for j in range(1, k):
-        waiting[j] = True
-    while left:
-        for j in range(1, k):
-            if not waiting[j]:
-                continue
-            floats = rpa[j] if active else 0
-            cnt[0, _OUT] += 1
-            cnt[0, _OUT + 1] += floats
-            if _arrives(stream, loss):
-                cnt[j, _OUT + 2] += 1
-                cnt[j, _OUT + 3] += floats
-                waiting[j] = False
-                left -= 1
+    """The head answers each member: its rows' multipliers, or a stop notice (no floats)."""
+    _head_exchange(rpa, cnt, waiting, False, 1 if active else 0, 0, loss, stream)
 
 
 @njit(cache=True)
