@@ -295,10 +295,11 @@ def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: Float
 
 
 @njit(cache=True)
-def _matvec(M: FloatArray, x: FloatArray) -> FloatArray:
-    """M x as a loop (numba's ``@`` calls BLAS, whose call overhead dwarfs these sizes)."""
-    out = np.zeros(M.shape[0])
+def _matvec(M: FloatArray, x: FloatArray, out: FloatArray) -> FloatArray:
+    """M x as a loop into ``out`` (numba's ``@`` calls BLAS, whose call overhead dwarfs
+    these sizes); returns ``out``."""
     for r in range(M.shape[0]):
+        out[r] = 0.0
         for c in range(M.shape[1]):
             out[r] += M[r, c] * x[c]
     return out
@@ -314,16 +315,16 @@ def _dot(a: FloatArray, b: FloatArray) -> float:
 
 
 @njit(cache=True)
-def _solve(M: FloatArray, rhs: FloatArray) -> FloatArray:
-    """M X = rhs by LU with partial pivoting (LAPACK's gesv), for rhs of shape (n, c).
+def _solve(A: FloatArray, X: FloatArray) -> FloatArray:
+    """A X = rhs by LU with partial pivoting (LAPACK's gesv), in place: ``X`` holds rhs
+    (n × c) on entry and the solution on return, ``A`` is overwritten by its factors.
 
     The systems here have a subsystem's few actuators or rows; written out, a solve costs
     tens of nanoseconds, where a call into LAPACK from compiled code costs ~0.4 µs, most of
-    a dual step.
+    a dual step. In place, because every caller builds its matrix and right-hand side for
+    this one solve (a copy costs as much as a small solve).
     """
-    n = M.shape[0]
-    A = M.copy()
-    X = rhs.copy()
+    n = A.shape[0]
     for i in range(n):
         p = i
         for r in range(i + 1, n):
@@ -353,26 +354,36 @@ def _solve(M: FloatArray, rhs: FloatArray) -> FloatArray:
 
 
 @njit(cache=True)
-def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: float
-          ) -> FloatArray:
+def _qp_work_size(m: int) -> int:
+    """Floats of :func:`_nnqp`'s work space for m components: d, the reduced matrix and
+    its right-hand side."""
+    return m * m + 2 * m
+
+
+@njit(cache=True)
+def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: float,
+          work: FloatArray, bound: NDArray[np.bool_]) -> FloatArray:
     """max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite), by active sets.
 
     Started from the components that sit on their bound with a non-positive gradient (rows
     at λ = 0 that are slack): solve on the free set, bind every component that falls below
     its bound, release every bound one whose reduced gradient is positive. It usually settles
-    in one or two solves; ``max_iter`` keeps a cycle finite.
+    in one or two solves; ``max_iter`` keeps a cycle finite. ``work`` (at least
+    :func:`_qp_work_size` floats) and ``bound`` (m) are work space; d is returned as a view
+    of ``work``.
     """
     m = g.shape[0]
-    d = lb.copy()
+    d = work[:m]
+    d[:] = lb
     if m == 0:
         return d
-    bound = np.empty(m, dtype=np.bool_)
     g_max = 1.0
     for i in range(m):
         bound[i] = lb[i] >= 0 and g[i] <= 0
         g_max = max(g_max, abs(g[i]))
     tiny = qp_tol * g_max
-    Qt, rhs = np.empty((m, m)), np.empty((m, 1))
+    Qt = work[m:m + m * m].reshape((m, m))
+    rhs = work[m + m * m:m + m * m + m].reshape((m, 1))
     for _ in range(max_iter):
         # the free rows of Q with the bound components moved to the right-hand side
         for i in range(m):
@@ -386,7 +397,8 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: f
                     rhs[i, 0] -= Q[i, c] * lb[c]
                 else:
                     Qt[i, c] = Q[i, c]
-        d = _solve(Qt, rhs)[:, 0]
+        _solve(Qt, rhs)
+        d[:] = rhs[:, 0]
         below = False
         for i in range(m):
             if not bound[i] and d[i] < lb[i] - tiny:
@@ -399,7 +411,9 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: f
                 bound[i], released = False, True
         if not released:
             break
-    return np.maximum(d, lb)
+    for i in range(m):
+        d[i] = np.maximum(d[i], lb[i])
+    return d
 
 
 # ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
@@ -619,11 +633,46 @@ def _split_row(terms: FloatArray, r: int, moving: NDArray[np.bool_]) -> tuple[fl
     return V, T
 
 
+# ---- the head's work space ------------------------------------------------------------------
+# Each dual step of a head carves its vectors and matrices from three buffers allocated once
+# per size class (floats, flags, indices) instead of allocating ~30 small arrays: from
+# compiled code an allocation and the reference counting of its views cost more than the
+# arithmetic of a subsystem with a few actuators and rows.
+
+
+@njit(cache=True)
+def _model_work_size(m: int, k: int) -> int:
+    """Floats of :func:`_model`'s work space (m rows, k members): M, the regularised M, the
+    Hessian block and its right-hand sides, five m-vectors and the QP's."""
+    return 2 * m * m + k * k + k * (m + 1) + 4 * m + _qp_work_size(m)
+
+
+@njit(cache=True)
+def _entering_work_size(m: int, k: int) -> int:
+    """Floats of :func:`_entering`'s work space: two m × k and one m × m matrices, four
+    k-vectors, four m-vectors and the QP's."""
+    return 2 * m * k + m * m + 4 * k + 4 * m + _qp_work_size(m)
+
+
+@njit(cache=True)
+def _head_work_size(m: int, k: int) -> int:
+    """Floats of a head's work space for one dual step (:func:`_dual_step`)."""
+    return m * k + 2 * k + 3 * m + _model_work_size(m, k) + _entering_work_size(m, k)
+
+
+@njit(cache=True)
+def _head_flag_size(m: int, k: int) -> int:
+    """Flags of a head's work space: four k-vectors (free, moving, movable, taking part in
+    the entering fit) and two m-vectors (the QPs' bound sets) and one (entering rows)."""
+    return 4 * k + 3 * m
+
+
 @njit(cache=True)
 def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
            grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
            reg: FloatArray, s: Record, const: Record, nb_ptr: IntArray, nb_idx: IntArray,
-           warm: FloatArray, fallbacks: IntArray) -> tuple[FloatArray, float]:
+           warm: FloatArray, fallbacks: IntArray, work: FloatArray,
+           bound: NDArray[np.bool_], idx_work: IntArray) -> tuple[FloatArray, float]:
     """The head's dual Newton model on the piece where ``free`` outputs move.
 
     M = J_F H_FF⁻¹ J_F' (the dual Hessian of the piece, up to sign) and the step d of the
@@ -634,10 +683,11 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     a row falls like 1/sqrt(λ) when its outputs are driven by the delay terms):
     M d = V ((V / T)² - 1) / 2, V the free terms, T = 1 - the pinned terms.
 
-    Returns d and d'Md. ``s.head_solver`` 1 (``cg``) solves matrix-free (:func:`_nnqp_cg`,
-    warm-started from ``warm``, the previous direction, which is overwritten with d); if a
-    CG does not converge within its cap, ``fallbacks[0]`` counts it and the system is
-    factorised as with 0 (``dense``).
+    Returns d (a view of ``work``, at least :func:`_model_work_size` floats; ``bound`` (m)
+    and ``idx_work`` (k) are work space too) and d'Md. ``s.head_solver`` 1 (``cg``) solves
+    matrix-free (:func:`_nnqp_cg`, warm-started from ``warm``, the previous direction,
+    which is overwritten with d); if a CG does not converge within its cap,
+    ``fallbacks[0]`` counts it and the system is factorised as with 0 (``dense``).
     """
     if s.head_solver == 1:
         d, dMd, ok = _model_cg(P, terms, jac, curv, grad, g, lam, free, reg, const, nb_ptr,
@@ -646,22 +696,32 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
             warm[:] = d
             return d, dMd
         fallbacks[0] += 1
-    m = terms.shape[0]
-    idx = np.flatnonzero(free)
-    f = idx.shape[0]
-    M = np.zeros((m, m))
-    offset = np.zeros(m)
+    m, k = terms.shape
+    f = 0
+    for j in range(k):
+        if free[j]:
+            idx_work[f] = j
+            f += 1
+    idx = idx_work[:f]
+    M = work[:m * m].reshape((m, m))
+    regularised = work[m * m:2 * m * m].reshape((m, m))
+    o = 2 * m * m
+    offset, rhs_d, lb, Md = work[o:o + m], work[o + m:o + 2 * m], work[o + 2 * m:o + 3 * m], \
+        work[o + 3 * m:o + 4 * m]
+    o += 4 * m
+    M[:, :] = 0.0
+    offset[:] = 0.0
     if f:
-        H = np.empty((f, f))
-        rhs = np.empty((f, m + 1))
+        H = work[o:o + f * f].reshape((f, f))
+        X = work[o + k * k:o + k * k + f * (m + 1)].reshape((f, m + 1))
         for a in range(f):
             for b in range(f):
                 H[a, b] = 2.0 * P[idx[a], idx[b]]
             H[a, a] = curv[idx[a]]
             for r in range(m):
-                rhs[a, r] = jac[r, idx[a]]
-            rhs[a, m] = grad[idx[a]]
-        X = _solve(H, rhs)
+                X[a, r] = jac[r, idx[a]]
+            X[a, m] = grad[idx[a]]
+        _solve(H, X)
         for r in range(m):
             for a in range(f):
                 for c in range(m + 1):
@@ -669,21 +729,23 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
                         M[r, c] += jac[r, idx[a]] * X[a, c]
                     else:
                         offset[r] += jac[r, idx[a]] * X[a, c]
-    rhs_d = _newton_rhs(terms, g, free, offset, const)
-    regularised = M.copy()
+    o += k * k + k * (m + 1)
+    _newton_rhs(terms, g, free, offset, const, rhs_d)
+    regularised[:, :] = M
     for r in range(m):
         regularised[r, r] += reg[r]
-    d = _nnqp(regularised, rhs_d, -lam, 2 * m + 3, const.qp_tol)
+        lb[r] = -lam[r]
+    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const.qp_tol, work[o:], bound)
     warm[:] = d
-    return d, _dot(d, _matvec(M, d))
+    return d, _dot(d, _matvec(M, d, Md))
 
 
 @njit(cache=True)
 def _newton_rhs(terms: FloatArray, g: FloatArray, free: NDArray[np.bool_],
-                offset: FloatArray, const: Record) -> FloatArray:
-    """The power-transformed Newton right-hand side of :func:`_model`, less ``offset``."""
+                offset: FloatArray, const: Record, rhs_d: FloatArray) -> FloatArray:
+    """The power-transformed Newton right-hand side of :func:`_model`, less ``offset``,
+    into ``rhs_d`` (returned)."""
     m = terms.shape[0]
-    rhs_d = np.empty(m)
     for r in range(m):
         V, T = _split_row(terms, r, free)
         if V > 0 and T > 0:
@@ -713,7 +775,7 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
     for r in range(m):
         for e in range(ptr[r], ptr[r + 1]):
             offset[r] += val[e] * z[col[e]]
-    rhs_d = _newton_rhs(terms, g, free, offset, const)
+    rhs_d = _newton_rhs(terms, g, free, offset, const, np.empty(m))
     return _nnqp_cg(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, rhs_d, -lam, warm,
                     2 * m + 3, const)
 
@@ -721,8 +783,8 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
 @njit(cache=True)
 def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
               in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
-              status: FloatArray, g: FloatArray, const: Record
-              ) -> tuple[FloatArray, NDArray[np.bool_]]:
+              status: FloatArray, g: FloatArray, const: Record, work: FloatArray,
+              flags: NDArray[np.bool_]) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The head's estimate of the multipliers of violated rows at λ = 0 (new or released).
 
     From λ = 0 the dual is curved the wrong way for Newton (the outputs respond to the first
@@ -732,25 +794,41 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     entering multipliers to the stationarity of those outputs there,
     Σ_r λ_r 2 ĉ_rj / u_j'³ = ∂_j J(u'), by non-negative least squares (other rows' λ held).
     ∂_j J(u') = grad_j + 2 μ_j / u_j³ + 2 (P (u' - u))_j, from the bundle and P_i.
+
+    Returns the estimates and which rows have one, views of the work space ``work`` (at
+    least :func:`_entering_work_size` floats) and ``flags`` (2 k + 2 m).
     """
     m, k = C.shape
-    ok = np.zeros(m, dtype=np.bool_)
-    est = np.zeros(m)
+    est, scale_r, gq = work[:m], work[m:2 * m], work[2 * m:3 * m]
+    zero = work[3 * m:4 * m]
+    o = 4 * m
+    us, u_new, shift, rhs = work[o:o + k], work[o + k:o + 2 * k], work[o + 2 * k:o + 3 * k], \
+        work[o + 3 * k:o + 4 * k]
+    o += 4 * k
+    a = work[o:o + m * k].reshape((m, k))
+    aw = work[o + m * k:o + 2 * m * k].reshape((m, k))
+    Q = work[o + 2 * m * k:o + 2 * m * k + m * m].reshape((m, m))
+    o += 2 * m * k + m * m
+    ok, bound = flags[:m], flags[m:2 * m]
+    movable, eq = flags[2 * m:2 * m + k], flags[2 * m + k:2 * m + 2 * k]
+    ok[:] = False
+    est[:] = 0.0
     for r in range(m):
         if lam[r] <= 0 and g[r] > 0:
             break
     else:
         return est, ok  # no violated row at λ = 0
-    movable = status != 1
-    scale_r = np.ones(m)
+    for j in range(k):
+        movable[j] = status[j] != 1
     for r in range(m):
+        scale_r[r] = 1.0
         V, T = _split_row(terms, r, movable)
         ok[r] = lam[r] <= 0 and g[r] > 0 and V > 0 and T > 0
         if ok[r]:
             scale_r[r] = np.sqrt(V / T)
-    us = np.where(in_row, u, 1.0)
-    u_new = us.copy()
-    eq = np.zeros(k, dtype=np.bool_)
+    for j in range(k):
+        us[j] = u[j] if in_row[j] else 1.0
+        eq[j] = False
     for j in range(k):
         scale = 1.0
         for r in range(m):
@@ -760,14 +838,14 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
         if not movable[j]:
             scale = 1.0
         u_new[j] = max(min(us[j] * scale, hi[j] if in_row[j] else us[j]), const.tiny)
-    shift = np.where(in_row, u_new - us, 0.0)
-    a = np.empty((m, k))
-    rhs = np.zeros(k)
+    for j in range(k):
+        shift[j] = u_new[j] - us[j] if in_row[j] else 0.0
     for j in range(k):
         mu = 0.0
         for r in range(m):
             mu += lam[r] * C[r, j]
             a[r, j] = 2.0 * C[r, j] / (u_new[j] * u_new[j] * u_new[j])
+        rhs[j] = 0.0
         if eq[j]:
             dJ = grad[j] + 2.0 * mu / (us[j] * us[j] * us[j])
             for i in range(k):
@@ -776,31 +854,37 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
                 if not ok[r]:
                     dJ -= lam[r] * a[r, j]
             rhs[j] = dJ
-    aw = np.zeros((m, k))
     for r in range(m):
-        if ok[r]:
-            for j in range(k):
-                if eq[j]:
-                    aw[r, j] = a[r, j]
-    Q = np.zeros((m, m))
+        for j in range(k):
+            aw[r, j] = a[r, j] if ok[r] and eq[j] else 0.0
     for r in range(m):
         for c in range(m):
+            Q[r, c] = 0.0
             for j in range(k):
                 Q[r, c] += aw[r, j] * aw[c, j]
-    gq = np.where(ok, _matvec(aw, rhs), 0.0)
-    ridge = const.entering_ridge * max(0.0, np.max(np.diag(Q))) + const.tiny
+    _matvec(aw, rhs, gq)
+    diag_max = Q[0, 0]
+    for r in range(m):
+        if not ok[r]:
+            gq[r] = 0.0
+        diag_max = max(diag_max, Q[r, r])
+        zero[r] = 0.0
+    ridge = const.entering_ridge * max(0.0, diag_max) + const.tiny
     for r in range(m):
         Q[r, r] += ridge if ok[r] else 1.0
-    est = _nnqp(Q, gq, np.zeros(m), 2 * m + 3, const.qp_tol)
-    return np.where(ok, est, 0.0), ok
+    fit = _nnqp(Q, gq, zero, 2 * m + 3, const.qp_tol, work[o:], bound)
+    for r in range(m):
+        est[r] = fit[r] if ok[r] else 0.0
+    return est, ok
 
 
 @njit(cache=True)
-def _rate(jac: FloatArray, d: FloatArray) -> FloatArray:
-    """How fast each output's Lagrangian gradient moves along the multiplier step (jac' d)."""
+def _rate(jac: FloatArray, d: FloatArray, rate: FloatArray) -> FloatArray:
+    """How fast each output's Lagrangian gradient moves along the multiplier step (jac' d),
+    into ``rate`` (returned)."""
     m, k = jac.shape
-    rate = np.zeros(k)
     for j in range(k):
+        rate[j] = 0.0
         for r in range(m):
             rate[j] += jac[r, j] * d[r]
     return rate
@@ -811,7 +895,8 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
                in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
                curv: FloatArray, status: FloatArray, g: FloatArray, rho: float,
                extend: bool, s: Record, const: Record, nb_ptr: IntArray,
-               nb_idx: IntArray, warm: FloatArray, fallbacks: IntArray) -> FloatArray:
+               nb_idx: IntArray, warm: FloatArray, fallbacks: IntArray, work: FloatArray,
+               flags: NDArray[np.bool_], idx_work: IntArray) -> FloatArray:
     """The head's proposal for the next multipliers (``u``: the outputs as the head holds them).
 
     A Levenberg–Marquardt-regularised projected Newton step on λ >= 0 (:func:`_model`).
@@ -820,33 +905,49 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     to the first breakpoint where a pinned output is released; entering rows take the larger
     of the Newton step and :func:`_entering` (not after a rejected trial). ``s.head_solver``
     picks how the Newton system is solved (:func:`_model`; ``warm``: the previous direction,
-    ``fallbacks``: the count of CG solves that fell back to the factorisation).
+    ``fallbacks``: the count of CG solves that fell back to the factorisation). ``work``
+    (:func:`_head_work_size`), ``flags`` (:func:`_head_flag_size`) and ``idx_work`` (k) are
+    the head's work space; the proposal is returned as a view of ``work``.
     """
     m, k = C.shape
-    us = np.where(in_row, u, 1.0)
-    jac = np.zeros((m, k))
-    dreg = np.zeros(m)
+    us, rate = work[:k], work[k:2 * k]
+    dreg, reg, new = work[2 * k:2 * k + m], work[2 * k + m:2 * k + 2 * m], \
+        work[2 * k + 2 * m:2 * k + 3 * m]
+    o = 2 * k + 3 * m
+    jac = work[o:o + m * k].reshape((m, k))
+    o += m * k
+    model_work = work[o:o + _model_work_size(m, k)]
+    entering_work = work[o + _model_work_size(m, k):]
+    free, moving = flags[:k], flags[k:2 * k]
+    model_bound, entering_flags = flags[2 * k:2 * k + m], flags[2 * k + m:]
+    for j in range(k):
+        us[j] = u[j] if in_row[j] else 1.0
     for r in range(m):
+        dreg[r] = 0.0
         for j in range(k):
+            jac[r, j] = 0.0
             if C[r, j] > 0:
                 jac[r, j] = -2.0 * terms[r, j] / us[j]
             dreg[r] += jac[r, j] * jac[r, j] / curv[j]
         dreg[r] = max(dreg[r], const.tiny)
-    reg = rho * dreg
-    free = status == 0
-    d, dMd = _model(P, terms, jac, curv, grad, g, lam, free, reg, s, const, nb_ptr, nb_idx,
-                    warm, fallbacks)
-    rate = _rate(jac, d)
-    # pinned outputs whose gradient the step would turn around move in the model as well
-    moving = free.copy()
+        reg[r] = rho * dreg[r]
     for j in range(k):
+        free[j] = status[j] == 0
+    d, dMd = _model(P, terms, jac, curv, grad, g, lam, free, reg, s, const, nb_ptr, nb_idx,
+                    warm, fallbacks, model_work, model_bound, idx_work)
+    _rate(jac, d, rate)
+    # pinned outputs whose gradient the step would turn around move in the model as well
+    changed = False
+    for j in range(k):
+        moving[j] = free[j]
         if (status[j] == -1 and grad[j] + rate[j] < 0) or \
                 (status[j] == 1 and grad[j] + rate[j] > 0):
+            changed = changed or not moving[j]
             moving[j] = True
-    if not np.array_equal(moving, free):
+    if changed:
         d, dMd = _model(P, terms, jac, curv, grad, g, lam, moving, reg, s, const, nb_ptr,
-                        nb_idx, warm, fallbacks)
-        rate = _rate(jac, d)
+                        nb_idx, warm, fallbacks, model_work, model_bound, idx_work)
+        _rate(jac, d, rate)
     gd = _dot(g, d)
     curvature_floor = 0.0
     for r in range(m):
@@ -865,11 +966,11 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     t = 1.0
     if extend and flat and t_break > 0 and gd > 0:
         t = min(max(min(t_model, t_break, t_proj), 0.0), const.max_extension)
-    new = np.empty(m)
     for r in range(m):
         new[r] = max(lam[r] + t * d[r], 0.0)
     if extend:
-        est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g, const)
+        est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g, const,
+                                  entering_work, entering_flags)
         for r in range(m):
             if entering[r]:
                 new[r] = max(new[r], est[r])
@@ -935,7 +1036,8 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                const: Record, loss: float, stream: NDArray[np.uint64], cnt: IntArray,
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
                waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
-               rpa_work: IntArray, work: FloatArray
+               rpa_work: IntArray, work: FloatArray, head_work: FloatArray,
+               head_flags: NDArray[np.bool_], head_idx: IntArray
                ) -> tuple[int, int, bool, float, float, int]:
     """Both layers on one subsystem until it is certified or capped.
 
@@ -984,7 +1086,8 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
-                              rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks)
+                              rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks,
+                              head_work, head_flags, head_idx)
         _reply(rpa, cnt, waiting, True, loss, stream)
         u_t[:] = u
         views_t[:, :] = views
@@ -1052,6 +1155,9 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     counters = np.empty(n * _COLUMNS, dtype=np.int64)
     in_row = np.empty(n, dtype=np.bool_)
     rpa_work = np.empty(2 * n + 1 + n * n, dtype=np.int64)
+    head_work = np.empty(_head_work_size(m_max, n))
+    head_flags = np.empty(_head_flag_size(m_max, n), dtype=np.bool_)
+    head_idx = np.empty(n, dtype=np.int64)
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
@@ -1078,7 +1184,8 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
         result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
-                            waiting[:k], pu[:k], in_row[:k], rpa_work, work)
+                            waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
+                            head_flags, head_idx)
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result[:5]
         fallbacks[g_sub] = result[5]
         for a in range(m):
