@@ -63,7 +63,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from wsancvx.problem import PrimalProblem
@@ -85,6 +87,31 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _UNIT = 1.0 / 9007199254740992.0  # 2^-53: the top 53 bits of a draw as a float in [0, 1)
+
+
+@intrinsic
+def _address_as_pointer(typingctx: Any, address: Any) -> Any:
+    """The integer ``address`` as a ``void *`` (compiled code only)."""
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(address), codegen
+
+
+@njit(cache=True)
+def _borrowed(a: NDArray[Any]) -> NDArray[Any]:
+    """A view of the C-contiguous array ``a`` that no reference count tracks.
+
+    Numba counts the references to every array and view it passes or slices, with an
+    atomic instruction each time; in the kernel's small loops that counting cost more than
+    the arithmetic (about half of a dual step). Views of a borrowed array are not counted.
+    The memory stays ``a``'s: a borrowed view must not outlive the call that holds ``a``
+    (:func:`run_class` holds every array for the whole of :func:`_run_class`).
+    """
+    if not a.flags.c_contiguous:
+        raise ValueError("the lda kernel borrows C-contiguous arrays only")
+    return carray(_address_as_pointer(a.ctypes.data), a.shape, a.dtype)
 
 
 @njit(cache=True)
@@ -1138,26 +1165,62 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     own message stream and writes outputs, ∇_u L, multipliers (by position in ``rows``),
     iteration counts and its (phase, counter, actuator) ledger counts back into the global
     arrays. ``settings`` and ``constants`` are :func:`~wsancvx.solvers.lda.settings.as_record`
-    forms.
+    forms. Allocates the work space and holds it, and every argument, while
+    :func:`_run_class` works on borrowed views of them (:func:`_borrowed`).
     """
-    s, const = settings[0], constants[0]
     n = gidx.shape[1]
-    stream = np.zeros(2, dtype=np.uint64)
-    waiting, pu = np.zeros(n, dtype=np.bool_), np.zeros(n)
-    n_views = n if loss > 0.0 else 0
-    views, views_t = np.empty((n_views, n_views)), np.empty((n_views, n_views))
-    # every subsystem's arrays are carved from buffers sized for the class's largest
     m_max = 0
     for s_pos in range(gidx.shape[0]):
         m_max = max(m_max, row_ptr[sub[s_pos] + 1] - row_ptr[sub[s_pos]])
-    local = np.empty(m_max * n + m_max + 5 * n)
-    work = np.empty(_work_size(m_max, n))
-    counters = np.empty(n * _COLUMNS, dtype=np.int64)
-    in_row = np.empty(n, dtype=np.bool_)
-    rpa_work = np.empty(2 * n + 1 + n * n, dtype=np.int64)
-    head_work = np.empty(_head_work_size(m_max, n))
-    head_flags = np.empty(_head_flag_size(m_max, n), dtype=np.bool_)
-    head_idx = np.empty(n, dtype=np.int64)
+    n_views = n if loss > 0.0 else 0
+    # every subsystem's arrays are carved from buffers sized for the class's largest
+    floats = np.empty(2 * n + 2 * n_views * n_views + m_max * n + m_max + 5 * n
+                      + _work_size(m_max, n) + _head_work_size(m_max, n))
+    ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + n, dtype=np.int64)
+    flags = np.zeros(2 * n + _head_flag_size(m_max, n), dtype=np.bool_)
+    stream = np.zeros(2, dtype=np.uint64)
+    _run_class(_borrowed(P), _borrowed(D), _borrowed(gidx), _borrowed(size), _borrowed(sub),
+               _borrowed(act_local), _borrowed(lo), _borrowed(hi), _borrowed(q),
+               _borrowed(cc), _borrowed(row_ptr), _borrowed(row_order), _borrowed(rows),
+               _borrowed(indptr), _borrowed(cols), _borrowed(values), _borrowed(budget),
+               _borrowed(lam0), _borrowed(u0), settings[0], constants[0], loss, seed, solve,
+               _borrowed(u), _borrowed(lam), _borrowed(grad), _borrowed(counts),
+               _borrowed(outer), _borrowed(inner), _borrowed(done), _borrowed(gap),
+               _borrowed(viol), _borrowed(fallbacks), m_max, _borrowed(floats),
+               _borrowed(ints), _borrowed(flags), _borrowed(stream))
+    # the borrowed views above die with _run_class; these keep the buffers alive until then
+    floats[0], ints[0], flags[0], stream[0] = 0.0, 0, False, np.uint64(0)
+
+
+@njit(cache=True)
+def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub: IntArray,
+               act_local: IntArray, lo: FloatArray, hi: FloatArray,
+               q: FloatArray, cc: FloatArray, row_ptr: IntArray, row_order: IntArray,
+               rows: IntArray, indptr: IntArray, cols: IntArray, values: FloatArray,
+               budget: FloatArray, lam0: FloatArray, u0: FloatArray, s: Record,
+               const: Record, loss: float, seed: np.uint64, solve: np.uint64,
+               u: FloatArray, lam: FloatArray, grad: FloatArray, counts: IntArray,
+               outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
+               viol: FloatArray, fallbacks: IntArray, m_max: int, floats: FloatArray,
+               ints: IntArray, flags: NDArray[np.bool_], stream: NDArray[np.uint64]
+               ) -> None:
+    """:func:`run_class`'s loop over the subsystems, on borrowed arrays; ``floats``,
+    ``ints`` and ``flags`` are the work space it carves (sized by :func:`run_class`)."""
+    n = gidx.shape[1]
+    n_views = n if loss > 0.0 else 0
+    pu, o = floats[:n], n
+    views = floats[o:o + n_views * n_views].reshape((n_views, n_views))
+    o += n_views * n_views
+    views_t = floats[o:o + n_views * n_views].reshape((n_views, n_views))
+    o += n_views * n_views
+    local = floats[o:o + m_max * n + m_max + 5 * n]
+    o += m_max * n + m_max + 5 * n
+    work = floats[o:o + _work_size(m_max, n)]
+    head_work = floats[o + _work_size(m_max, n):]
+    counters = ints[:n * _COLUMNS]
+    rpa_work = ints[n * _COLUMNS:n * _COLUMNS + 2 * n + 1 + n * n]
+    head_idx = ints[n * _COLUMNS + 2 * n + 1 + n * n:]
+    waiting, in_row, head_flags = flags[:n], flags[n:2 * n], flags[2 * n:]
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
