@@ -1053,8 +1053,8 @@ def _reply(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], active: boo
 @njit(cache=True)
 def _work_size(m: int, k: int) -> int:
     """Floats of a subsystem's work space in :func:`_subsystem` (m rows, k members): the
-    accepted and trial row terms (m × k each), eight k-vectors and two m-vectors."""
-    return 2 * m * k + 8 * k + 2 * m
+    accepted and trial row terms (m × k each), eight k-vectors and three m-vectors."""
+    return 2 * m * k + 8 * k + 3 * m
 
 
 @njit(cache=True)
@@ -1070,9 +1070,11 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
     in place. views and views_t (k × k on lossy links, else 0 × 0), waiting, pu and in_row
-    (k), rpa_work (rows per actuator, then the neighbour lists: at least 2 k + 1 + k²) and
-    work (:func:`_work_size`) are work space, allocated once per size class (an allocation
-    costs about as much as a subsystem's inner round). Returns outer and inner iterations,
+    (k), rpa_work (rows per actuator, then the neighbour lists: at least 2 k + 1 + k²),
+    work (:func:`_work_size`), head_work (:func:`_head_work_size`), head_flags
+    (:func:`_head_flag_size`) and head_idx (k + 1) are work space, allocated once per size
+    class (an allocation costs about as much as a subsystem's inner round; the head's dual
+    step carves its arrays from its own). Returns outer and inner iterations,
     whether it certified, gap, violation and how many of the head's CG solves fell back to
     the factorisation.
     """
@@ -1098,6 +1100,9 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     trial_curv, trial_status, u_t = rest[3 * k:4 * k], rest[4 * k:5 * k], rest[5 * k:6 * k]
     scratch = rest[6 * k:8 * k]
     g, trial_g = rest[8 * k:8 * k + m], rest[8 * k + m:8 * k + 2 * m]
+    direction = rest[8 * k + 2 * m:8 * k + 3 * m]  # the head's last Newton direction (CG)
+    fallbacks, idx_work = head_idx[k:k + 1], head_idx[:k]
+    fallbacks[0] = 0
     inner = _inner(P, D, q, lo, hi, C, lam, u, views, s, loss, stream, nb_ptr, nb_idx, cnt,
                    pu, scratch)
     outer = 1
@@ -1108,13 +1113,11 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     done = gap <= s.tol_gap and viol <= s.tol_violation
     extend = True
     rho = s.rho0
-    direction = np.zeros(m)  # the head's last Newton direction: the CG's warm start
-    fallbacks = np.zeros(1, dtype=np.int64)
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
                               rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks,
-                              head_work, head_flags, head_idx)
+                              head_work, head_flags, idx_work)
         _reply(rpa, cnt, waiting, True, loss, stream)
         u_t[:] = u
         views_t[:, :] = views
@@ -1176,7 +1179,7 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     # every subsystem's arrays are carved from buffers sized for the class's largest
     floats = np.empty(2 * n + 2 * n_views * n_views + m_max * n + m_max + 5 * n
                       + _work_size(m_max, n) + _head_work_size(m_max, n))
-    ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + n, dtype=np.int64)
+    ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + n + 1, dtype=np.int64)
     flags = np.zeros(2 * n + _head_flag_size(m_max, n), dtype=np.bool_)
     stream = np.zeros(2, dtype=np.uint64)
     _run_class(_borrowed(P), _borrowed(D), _borrowed(gidx), _borrowed(size), _borrowed(sub),
