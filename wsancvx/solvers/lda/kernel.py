@@ -111,7 +111,8 @@ def _borrowed(a: NDArray[Any]) -> NDArray[Any]:
     """
     if not a.flags.c_contiguous:
         raise ValueError("the lda kernel borrows C-contiguous arrays only")
-    return carray(_address_as_pointer(a.ctypes.data), a.shape, a.dtype)
+    pointer = _address_as_pointer(a.ctypes.data)  # type: ignore[call-arg]  # an intrinsic
+    return carray(pointer, a.shape, a.dtype)
 
 
 @njit(cache=True)
