@@ -111,7 +111,7 @@ def _borrowed(a: NDArray[Any]) -> NDArray[Any]:
     """
     if not a.flags.c_contiguous:
         raise ValueError("the lda kernel borrows C-contiguous arrays only")
-    pointer = _address_as_pointer(a.ctypes.data)  # type: ignore[call-arg]  # an intrinsic
+    pointer: Any = _address_as_pointer(a.ctypes.data)  # type: ignore[call-arg]  # an intrinsic
     return carray(pointer, a.shape, a.dtype)
 
 
