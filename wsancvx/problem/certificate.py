@@ -223,26 +223,51 @@ def certify(
 
     When the given multipliers leave a gap bound above ``refit_above``, multipliers fitted by
     NNLS are tried as well and the tighter of the two (valid) lower bounds is kept.
+    Non-finite multipliers prove nothing: they are replaced by fitted ones.
     ``compiled`` computes the terms in one compiled pass
     (:mod:`wsancvx.problem.certify_terms`); ``False`` evaluates them with the problem's
     NumPy methods (:func:`reference_certificate`, the readable definition). The two differ
     only in the order of floating-point sums.
     """
-    _certificate = _compiled_certificate if compiled else reference_certificate
+    return certify_with_objective(problem, u, lam_energy, lam_delay, refit_above, compiled)[0]
+
+
+def certify_with_objective(
+    problem: PrimalProblem,
+    u: FloatArray,
+    lam_energy: FloatArray | None = None,
+    lam_delay: FloatArray | None = None,
+    refit_above: float = 1e-7,
+    compiled: bool = True,
+) -> tuple[Certificate, float]:
+    """:func:`certify` and J(u), the J the certificate's numbers are relative to.
+
+    The compiled pass evaluates J from the problem's data anyway (its terms are relative to
+    it), so a solve need not evaluate it a second time; the reference path returns
+    :meth:`PrimalProblem.objective`. The two differ only in the order of floating-point sums.
+    """
     u = np.asarray(u, dtype=np.float64)
     estimated = lam_energy is None or (problem.m_delay > 0 and lam_delay is None)
-    if not estimated and not (np.all(np.isfinite(np.asarray(lam_energy, dtype=np.float64)))
-                              and np.all(np.isfinite(np.asarray(
-                                  lam_delay if problem.m_delay else [], dtype=np.float64)))):
-        estimated = True  # non-finite multipliers prove nothing: fit our own
-    if estimated:
-        lam_energy, lam_delay = estimate_multipliers(problem, u)
-    assert lam_energy is not None
-    given = _certificate(problem, u, lam_energy, lam_delay, estimated)
-    if estimated or given.gap_bound <= refit_above or not math.isfinite(given.max_violation):
+    given: tuple[Certificate, float] | None = None
+    if not estimated:
+        assert lam_energy is not None
+        if compiled:  # the finiteness of the multipliers is checked in the same pass
+            given, finite = _compiled_terms(problem, u, lam_energy, lam_delay, False)
+        else:
+            finite = bool(np.all(np.isfinite(np.asarray(lam_energy, dtype=np.float64)))
+                          and np.all(np.isfinite(np.asarray(
+                              lam_delay if problem.m_delay else [], dtype=np.float64))))
+            if finite:
+                given = _reference(problem, u, lam_energy, lam_delay, False)
+        estimated = not finite  # non-finite multipliers prove nothing: fit our own
+    _certificate = _compiled_pair if compiled else _reference
+    if estimated or given is None:
+        return _certificate(problem, u, *estimate_multipliers(problem, u), True)
+    certificate, J = given
+    if certificate.gap_bound <= refit_above or not math.isfinite(certificate.max_violation):
         return given
-    fitted = _certificate(problem, u, *estimate_multipliers(problem, u), True)
-    return fitted if fitted.lower_bound > given.lower_bound else given
+    fitted, _ = _certificate(problem, u, *estimate_multipliers(problem, u), True)
+    return (fitted if fitted.lower_bound > certificate.lower_bound else certificate), J
 
 
 def feasible_upper_bound(problem: PrimalProblem, u: FloatArray, violation: float) -> float:
@@ -302,16 +327,40 @@ def _stationarity_scale(problem: PrimalProblem, u: FloatArray, grad_J: FloatArra
                      for part in (offset_term, quadratic_term, energy_term, constraint_terms)))
 
 
+def _compiled_terms(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArray,
+                    lam_delay: FloatArray | None, estimated: bool
+                    ) -> tuple[tuple[Certificate, float], bool]:
+    """((certificate, J), whether the multipliers are finite) from one pass of
+    :func:`~wsancvx.problem.certify_terms.terms`."""
+    from wsancvx.problem import certify_terms as ct  # compiled on first use
+
+    lam_t = lam_delay if lam_delay is not None and problem.m_delay else _NO_ROWS
+    v = ct.certificate_terms(problem, u, lam_energy, lam_t).tolist()
+    certificate = Certificate(v[ct.VIOLATION], v[ct.STATIONARITY], v[ct.COMPLEMENTARITY],
+                              v[ct.GAP], v[ct.LOWER], v[ct.UPPER], estimated)
+    return (certificate, v[ct.OBJECTIVE]), v[ct.FINITE] == 1.0
+
+
 def _compiled_certificate(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArray,
                           lam_delay: FloatArray | None, estimated: bool) -> Certificate:
     """:func:`reference_certificate` from :func:`~wsancvx.problem.certify_terms.terms`."""
-    from wsancvx.problem import certify_terms as ct  # compiled on first use
+    return _compiled_terms(problem, u, lam_energy, lam_delay, estimated)[0][0]
 
-    lam_t = lam_delay if lam_delay is not None and problem.m_delay else np.zeros(0)
-    values = ct.certificate_terms(problem, u, lam_energy, lam_t)
-    return Certificate(float(values[ct.VIOLATION]), float(values[ct.STATIONARITY]),
-                       float(values[ct.COMPLEMENTARITY]), float(values[ct.GAP]),
-                       float(values[ct.LOWER]), float(values[ct.UPPER]), estimated)
+
+def _compiled_pair(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArray,
+                   lam_delay: FloatArray | None, estimated: bool) -> tuple[Certificate, float]:
+    return _compiled_terms(problem, u, lam_energy, lam_delay, estimated)[0]
+
+
+def _reference(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArray,
+               lam_delay: FloatArray | None, estimated: bool) -> tuple[Certificate, float]:
+    return (reference_certificate(problem, u, lam_energy, lam_delay, estimated),
+            problem.objective(u))
+
+
+#: The multipliers of an instance without delay rows (read-only, shared).
+_NO_ROWS = np.zeros(0)
+_NO_ROWS.flags.writeable = False
 
 
 def reference_certificate(

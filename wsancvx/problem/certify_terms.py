@@ -25,8 +25,9 @@ from numba import njit
 from wsancvx.problem.primal import PrimalProblem
 from wsancvx.typing import FloatArray, IntArray
 
-#: Positions in the array :func:`terms` returns.
-VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP = range(7)
+#: Positions in the array :func:`terms` returns (``FINITE``: 1 when every multiplier given
+#: is finite, else 0 — non-finite multipliers prove nothing, and ``certify`` then fits its own).
+VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP, FINITE = range(8)
 #: Margin (relative to the bound scale) within which an output is at an end of the box, as
 #: :func:`wsancvx.problem.certificate.projected_residual`.
 ACTIVE_TOL = 1e-7
@@ -203,20 +204,29 @@ def terms(u: FloatArray, lam_energy: FloatArray, lam_delay: FloatArray, alpha: f
           b_val: FloatArray, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
           indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
           ) -> FloatArray:
-    """(violation, J, stationarity, complementarity, lower, upper, gap) of a point.
+    """(violation, J, stationarity, complementarity, lower, upper, gap, finite) of a point.
 
     ``lam_energy`` and ``lam_delay`` are the multipliers as given (negative parts are
-    dropped here, as in ``reference_certificate``). The implied box, the bound scale and
+    dropped here, as in ``reference_certificate``); ``finite`` says whether all of them are
+    finite (when not, the other terms mean nothing). J is returned also where the violation
+    is not finite (the other terms are then ±inf). The implied box, the bound scale and
     the feasibility check (u_cap, the rows' slack at it) are derived here from the same
     data and by the same operations as the problem's own properties.
     """
     n, n_p, m = u.shape[0], offset.shape[0], budget.shape[0]
     e_lo, hi, lo, scale = _boxes(weight, E_res, u_min, u_max, indptr, cols, values, budget)
     inf = math.inf
-    out = np.array([inf, inf, inf, inf, -inf, inf, inf])
+    out = np.array([inf, inf, inf, inf, -inf, inf, inf, 1.0])
+    for j in range(lam_energy.shape[0]):
+        if not math.isfinite(lam_energy[j]):
+            out[FINITE] = 0.0
+    for i in range(lam_delay.shape[0]):
+        if not math.isfinite(lam_delay[i]):
+            out[FINITE] = 0.0
     residual = np.empty(n_p)
     weight_alpha = alpha * weight
     J = _objective(u, offset, b_ptr, b_col, b_val, weight_alpha, residual)
+    out[OBJECTIVE] = J
     G = np.empty(m)
     _delay_terms(u, indptr, cols, values, G)
     violation = _violation(u, weight, E_res, u_min, u_max, scale, G, budget)

@@ -275,9 +275,9 @@ class DelayRows:
     T_d: float
     poi: NDArray[np.int64]
 
-    @property
+    @cached_property
     def m(self) -> int:
-        """Number of delay rows."""
+        """Number of delay rows (kept: a solve asks ~15 times, scipy's shape costs ~0.5 µs)."""
         return int(self.coef.shape[0])
 
     @cached_property

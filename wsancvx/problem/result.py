@@ -42,7 +42,8 @@ class SolveResult:
     u
         Outputs (n_a), or ``None`` when none were obtained.
     objective
-        J(u) evaluated by the problem object (not the solver's own value).
+        J(u) evaluated from the problem's data by the certificate's pass (never the
+        solver's own value).
     max_violation
         Largest relative violation of u.
     lam_energy, lam_delay

@@ -3,8 +3,8 @@
 A back-end subclasses :class:`Method` and implements :meth:`Method._solve`, returning a
 :class:`RawSolution`. :meth:`Method.solve` does everything that must be identical across
 back-ends: the closed-form feasibility pre-check (no back-end iterates on an infeasible
-instance), timing, evaluation of J and the violation from the problem object, the
-certificate, and the status, which the certificate decides (:meth:`Method._judge`).
+instance), timing, the certificate (which evaluates J and the violation from the problem's
+data), and the status, which the certificate decides (:meth:`Method._judge`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 from wsancvx.errors import MethodNotApplicable
 from wsancvx.options import Option, validate_options
 from wsancvx.problem import PrimalProblem
-from wsancvx.problem.certificate import Certificate, certify
+from wsancvx.problem.certificate import Certificate, certify_with_objective
 from wsancvx.problem.certify_terms import is_feasible
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.solvers.registry import delay_methods
@@ -142,8 +142,10 @@ class Method:
         if raw.u is not None:
             u = np.asarray(raw.u, dtype=np.float64)
             result.u = u
-            result.objective = problem.objective(u)
-            result.certificate = certify(problem, u, raw.lam_energy, raw.lam_delay)
+            # J from the certificate's own pass over the problem's data (the J its numbers
+            # are relative to), not evaluated a second time
+            result.certificate, result.objective = certify_with_objective(
+                problem, u, raw.lam_energy, raw.lam_delay)
             result.max_violation = result.certificate.max_violation
         result.status, result.message = self._judge(raw, result.certificate)
         return result

@@ -59,6 +59,16 @@ class Ledger:
     def __post_init__(self) -> None:
         self.counts = np.zeros((len(PHASES), len(COUNTERS), self.n_a), dtype=np.int64)
 
+    @classmethod
+    def of(cls, counts: IntArray, outer: list[int], inner: list[int], size: list[int]
+           ) -> Ledger:
+        """A ledger holding ``counts`` (not copied) and the subsystems' iterations and sizes."""
+        ledger = cls.__new__(cls)  # not __init__: its zeroed counts would be replaced
+        ledger.n_a, ledger.counts = int(counts.shape[2]), counts
+        ledger.subsystem_outer, ledger.subsystem_inner = outer, inner
+        ledger.subsystem_size = size
+        return ledger
+
     def add_counts(self, actuators: IntArray, counts: IntArray) -> None:
         """Add counts accumulated elsewhere: (phase, counter, k) for k distinct actuators."""
         self.counts[:, :, actuators] += counts

@@ -30,9 +30,9 @@ from wsancvx.solvers.base import Method, RawSolution
 from wsancvx.solvers.lda.channel import Channel
 from wsancvx.solvers.lda.kernel import run_step
 from wsancvx.solvers.lda.layout import Layout, LayoutCache, RowGroups
-from wsancvx.solvers.lda.ledger import Ledger
+from wsancvx.solvers.lda.ledger import LazyDict, Ledger
 from wsancvx.solvers.lda.paper import PaperEngine, PaperSettings
-from wsancvx.solvers.lda.recovery import recover_multipliers
+from wsancvx.solvers.lda.recovery import run_multipliers
 from wsancvx.solvers.lda.settings import HEAD_SOLVERS, Settings
 from wsancvx.solvers.lda.steps import Run
 from wsancvx.typing import FloatArray, IntArray
@@ -40,12 +40,8 @@ from wsancvx.typing import FloatArray, IntArray
 
 def _ledger(layout: Layout, run: Run) -> Ledger:
     """The ledger of a run (its counts, and each subsystem's size and iterations)."""
-    ledger = Ledger(len(run.u))
-    ledger.counts = run.counts
-    ledger.subsystem_outer = run.outer.tolist()
-    ledger.subsystem_inner = run.inner.tolist()
-    ledger.subsystem_size = layout.sizes.tolist()
-    return ledger
+    return Ledger.of(run.counts, run.outer.tolist(), run.inner.tolist(),
+                     layout.sizes.tolist())
 
 
 def _previous_multipliers(warm_start: SolveResult | None, pois: IntArray,
@@ -71,12 +67,14 @@ def _previous_multipliers(warm_start: SolveResult | None, pois: IntArray,
     return out
 
 
-def _state(problem: PrimalProblem, lam_delay: FloatArray) -> dict[str, list[Any]]:
-    """What the next step warm-starts from: each row's POI and λ̂ = λ (T_th - T_d)."""
+def _state(problem: PrimalProblem, lam_hat: FloatArray) -> dict[str, Any]:
+    """What the next step warm-starts from: each row's POI and λ̂ = λ (T_th - T_d)
+    (``lam_hat``); its lists are built when first read (our own next step reads the
+    method's memory instead)."""
     if problem.delay is None or not problem.delay.m:
         return {"poi": [], "lam_hat": []}
-    return {"poi": problem.delay.poi.tolist(),
-            "lam_hat": (lam_delay * problem.delay.budget).tolist()}
+    poi = problem.delay.poi
+    return LazyDict(lambda: {"poi": poi.tolist(), "lam_hat": lam_hat.tolist()})
 
 
 def _start_u(problem: PrimalProblem, warm_start: SolveResult | None) -> FloatArray:
@@ -145,7 +143,7 @@ class LDAMethod(Method):
         self._layouts = LayoutCache()
         # λ̂ by POI of every row seen (0: never seen), and the state of the last result
         self._memory = np.zeros(0)
-        self._last_state: dict[str, list[Any]] | None = None
+        self._last_state: dict[str, Any] | None = None
         self._last_groups: tuple[Any, ...] | None = None
         self._solves = 0  # with the seed, selects the message streams of a solve
 
@@ -166,7 +164,7 @@ class LDAMethod(Method):
         self._last_groups = (problem.A, problem.B, weight, support, layout, groups)
         return layout, groups, fresh
 
-    def _remember(self, problem: PrimalProblem, lam_delay: FloatArray) -> None:
+    def _remember(self, problem: PrimalProblem, lam_hat: FloatArray) -> None:
         """Keep λ̂ of every row by POI (a row that returns later starts from it)."""
         if problem.delay is None or not problem.delay.m:
             return
@@ -174,7 +172,7 @@ class LDAMethod(Method):
         top = int(poi.max()) + 1
         if top > len(self._memory):
             self._memory = np.concatenate([self._memory, np.zeros(top - len(self._memory))])
-        self._memory[poi] = lam_delay * problem.delay.budget
+        self._memory[poi] = lam_hat
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         start = time.perf_counter()
@@ -185,35 +183,36 @@ class LDAMethod(Method):
         u0 = _start_u(problem, warm)
         setup = time.perf_counter() - start
         run = self._run_step(layout, problem, groups, u0, lam_hat0, fresh)
-        lam_delay = np.zeros(problem.m_delay)
-        if len(rows):
-            assert problem.delay is not None
-            lam_delay[rows] = run.lam_hat / problem.delay.budget[rows]
-        lam_energy, lam_delay = recover_multipliers(problem, run.u, lam_delay, run.grad)
+        assert run.grad is not None  # the compiled engine keeps ∇_u L
+        lam_energy, lam_delay, lam_hat = run_multipliers(problem, run.u, run.grad, rows,
+                                                         run.lam_hat)
         solve = time.perf_counter() - start - setup
-        ledger = _ledger(layout, run)
-        state = _state(problem, lam_delay)
-        self._remember(problem, lam_delay)
+        state = _state(problem, lam_hat)
+        self._remember(problem, lam_hat)
         self._last_state = state
-        certified = bool(run.done.all())
-        gap = float(run.gap.max(initial=0.0))
-        viol = float(run.viol.max(initial=0.0))
-        message = (f"certified by the subsystems' heads: relative gap <= {gap:.1e}, "
-                   f"violation <= {viol:.1e} in all {layout.n_sub} subsystems"
+        total = run.summary()
+        certified = total.unfinished == 0
+        message = (f"certified by the subsystems' heads: relative gap <= {total.gap:.1e}, "
+                   f"violation <= {total.viol:.1e} in all {layout.n_sub} subsystems"
                    if certified else
                    f"max_outer = {self.settings.max_outer} reached in "
-                   f"{int(np.sum(~run.done))} of {layout.n_sub} subsystems "
-                   f"(gap {gap:.1e}, violation {viol:.1e})")
-        return _from_ledger(
-            Status.OPTIMAL if certified else Status.ITERATION_LIMIT, run.u, lam_energy,
-            lam_delay, ledger, setup, solve, message,
+                   f"{total.unfinished} of {layout.n_sub} subsystems "
+                   f"(gap {total.gap:.1e}, violation {total.viol:.1e})")
+        return RawSolution(
+            status=Status.OPTIMAL if certified else Status.ITERATION_LIMIT, u=run.u,
+            lam_energy=lam_energy, lam_delay=lam_delay,
+            iterations={"outer": total.n_lambda, "inner": total.n_u},
+            messages=total.messages, setup_time_s=setup, solve_time_s=solve, message=message,
             extras={
+                # the ledger's JSON form is built when first read (from the run's arrays,
+                # which nothing changes after the step)
+                "ledger": LazyDict(lambda: _ledger(layout, run).to_dict()),
                 "lda_state": state,
                 "subsystems": layout.n_sub,
                 "multi_rows": len(rows),
                 "loss": self.channel.loss,
                 "layout_built": fresh,
-                "head_fallbacks": int(run.fallbacks.sum()),
+                "head_fallbacks": total.fallbacks,
                 "inner_model": {"jacobi": layout.n_jacobi,
                                 "majorise": layout.n_sub - layout.n_jacobi},
             },
@@ -306,7 +305,8 @@ class PaperLDAMethod(Method):
             message = f"printed ε-tests passed (ε = {self.settings.eps})"
         return _from_ledger(
             status, run.u, lam_energy, lam_delay, ledger, setup, solve, message,
-            extras={"lda_state": _state(problem, lam_delay),
+            extras={"lda_state": _state(problem, lam_delay * problem.delay.budget
+                                        if problem.delay is not None else lam_delay),
                     "subsystems": layout.n_sub, "delta": self.settings.delta,
                     "eps": self.settings.eps, "layout_built": fresh},
         )

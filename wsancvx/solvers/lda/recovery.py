@@ -75,3 +75,45 @@ def recover_multipliers(problem: PrimalProblem, u: FloatArray, lam_delay: FloatA
              problem.u_min, problem.u_max, problem.energy_radius, problem.energy_weight,
              indptr, cols, values, budget, lam_energy, lam_delay)
     return lam_energy, lam_delay
+
+
+@njit(cache=True)
+def _run_multipliers(u: FloatArray, grad: FloatArray, lo: FloatArray, hi: FloatArray,
+                     u_min: FloatArray, u_max: FloatArray, radius: FloatArray,
+                     energy_weight: float, indptr: IntArray, cols: IntArray,
+                     values: FloatArray, budget: FloatArray, rows: IntArray,
+                     lam_hat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(λ_E, λ_T, λ̂_T = λ_T (T_th - T_d)) from the normalised multipliers of ``rows``."""
+    lam_delay = np.zeros(budget.shape[0])
+    for a in range(rows.shape[0]):
+        lam_delay[rows[a]] = lam_hat[a] / budget[rows[a]]
+    lam_energy = np.zeros(u.shape[0])
+    _recover(u, grad, lo, hi, u_min, u_max, radius, energy_weight, indptr, cols, values,
+             budget, lam_energy, lam_delay)
+    return lam_energy, lam_delay, lam_delay * budget
+
+
+def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray, rows: IntArray,
+                    lam_hat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`recover_multipliers` of a run of ``lda`` in one compiled call.
+
+    Parameters
+    ----------
+    problem
+        The instance.
+    u, grad
+        The outputs and ∇_u L at them without the bound multipliers (the run's).
+    rows, lam_hat
+        The multi-actuator rows and their normalised multipliers λ̂ = λ (T_th - T_d).
+
+    Returns
+    -------
+    lam_energy, lam_delay, lam_hat_all
+        The energy and delay multipliers (original scaling; the single rows recovered from
+        the bounds), and every row's λ̂ (what the next step warm-starts from).
+    """
+    lo, hi = problem.box
+    indptr, cols, values, budget = problem.delay_csr
+    return _run_multipliers(u, grad, lo, hi, problem.u_min, problem.u_max,  # type: ignore[no-any-return]
+                            problem.energy_radius, problem.energy_weight, indptr, cols,
+                            values, budget, rows, lam_hat)

@@ -11,10 +11,12 @@ time, straight from the instance's arrays.)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from wsancvx.problem import PrimalProblem
 from wsancvx.solvers.lda.layout import Layout, RowGroups, SizeClass
@@ -56,13 +58,83 @@ class Run:
 
     @classmethod
     def empty(cls, n_a: int, n_sub: int, n_rows: int) -> Run:
-        """Zeroed arrays to fill (no ``grad``)."""
-        return cls(u=np.zeros(n_a), grad=None, lam_hat=np.zeros(n_rows),
-                   counts=np.zeros((len(PHASES), len(COUNTERS), n_a), dtype=np.int64),
-                   outer=np.zeros(n_sub, dtype=np.int64),
-                   inner=np.zeros(n_sub, dtype=np.int64), done=np.zeros(n_sub, dtype=bool),
-                   gap=np.full(n_sub, np.inf), viol=np.full(n_sub, np.inf),
-                   fallbacks=np.zeros(n_sub, dtype=np.int64))
+        """Zeroed arrays to fill (no ``grad``; ``gap`` and ``viol`` start at inf).
+
+        The arrays are views of one float and one integer buffer: a small control step's
+        compiled work is a few tens of µs, and every separate allocation costs ~0.5 µs.
+        """
+        floats = np.zeros(n_a + n_rows + 2 * n_sub)
+        floats[n_a + n_rows:] = np.inf
+        ints = np.zeros(len(PHASES) * len(COUNTERS) * n_a + 3 * n_sub, dtype=np.int64)
+        n_counts = len(PHASES) * len(COUNTERS) * n_a
+        per_sub = ints[n_counts:]
+        return cls(u=floats[:n_a], grad=None, lam_hat=floats[n_a:n_a + n_rows],
+                   counts=ints[:n_counts].reshape((len(PHASES), len(COUNTERS), n_a)),
+                   outer=per_sub[:n_sub], inner=per_sub[n_sub:2 * n_sub],
+                   done=np.zeros(n_sub, dtype=bool),
+                   gap=floats[n_a + n_rows:n_a + n_rows + n_sub],
+                   viol=floats[n_a + n_rows + n_sub:], fallbacks=per_sub[2 * n_sub:])
+
+    def summary(self) -> Summary:
+        """The run's totals in one compiled pass (see :class:`Summary`)."""
+        return Summary(*_summarise(self.done, self.gap, self.viol, self.outer, self.inner,
+                                   self.fallbacks, self.counts))
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The totals of a :class:`Run` that a result reports.
+
+    Attributes
+    ----------
+    unfinished
+        Subsystems that did not certify.
+    gap, viol
+        Largest relative gap and violation over the subsystems (0 without any; NaN
+        propagates, as NumPy's ``max``).
+    n_lambda, n_u
+        Outer and inner iterations of the slowest subsystem (:attr:`Ledger.n_lambda`,
+        :attr:`Ledger.n_u`).
+    fallbacks
+        Conjugate-gradient fallbacks of all heads.
+    messages
+        All messages sent, every phase (:attr:`Ledger.messages`).
+    """
+
+    unfinished: int
+    gap: float
+    viol: float
+    n_lambda: int
+    n_u: int
+    fallbacks: int
+    messages: int
+
+
+@njit(cache=True)
+def _nan_max(current: float, value: float) -> float:
+    """max that propagates NaN (as NumPy's reductions do)."""
+    if math.isnan(current) or math.isnan(value):
+        return math.nan
+    return value if value > current else current
+
+
+@njit(cache=True)
+def _summarise(done: BoolArray, gap: FloatArray, viol: FloatArray, outer: IntArray,
+               inner: IntArray, fallbacks: IntArray, counts: IntArray
+               ) -> tuple[int, float, float, int, int, int, int]:
+    """:class:`Summary`'s fields (one pass instead of seven NumPy reductions)."""
+    unfinished, worst_gap, worst_viol, n_lambda, n_u, total_fallbacks = 0, 0.0, 0.0, 0, 0, 0
+    for s in range(done.shape[0]):
+        unfinished += not done[s]
+        worst_gap, worst_viol = _nan_max(worst_gap, gap[s]), _nan_max(worst_viol, viol[s])
+        n_lambda, n_u = max(n_lambda, outer[s]), max(n_u, inner[s])
+    for s in range(fallbacks.shape[0]):
+        total_fallbacks += fallbacks[s]
+    messages = 0
+    for phase in range(counts.shape[0]):
+        for j in range(counts.shape[2]):
+            messages += counts[phase, 0, j]
+    return unfinished, worst_gap, worst_viol, n_lambda, n_u, total_fallbacks, messages
 
 
 @dataclass
