@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import math
 
+from typing import Any
+
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 
 from wsancvx.problem.primal import PrimalProblem
 from wsancvx.typing import FloatArray, IntArray
@@ -33,11 +36,14 @@ VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP, FINITE =
 ACTIVE_TOL = 1e-7
 
 
-def b_csr(problem: PrimalProblem) -> tuple[IntArray, IntArray, FloatArray]:
-    """B's CSR arrays (row pointer, columns, values), shared by instances with the same B."""
+def b_csr(problem: PrimalProblem) -> tuple[NDArray[np.integer[Any]], NDArray[np.integer[Any]],
+                                            FloatArray]:
+    """B's CSR arrays (row pointer, columns, values), shared by instances with the same B.
+
+    The index arrays keep scipy's integer type (int32 or int64; each compiles its own
+    specialisation of :func:`terms`): converting them would copy both on every call."""
     B = problem.B_csr
-    return B.indptr.astype(np.int64, copy=False), B.indices.astype(np.int64, copy=False), \
-        np.asarray(B.data, dtype=np.float64)
+    return B.indptr, B.indices, np.asarray(B.data, dtype=np.float64)
 
 
 def delay_entries(problem: PrimalProblem) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, TypeAlias
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
@@ -68,6 +69,21 @@ def _product_operand(matrix: sparse.csr_array) -> FloatArray | sparse.csr_array:
     """The matrix to multiply with: a dense copy when small, else the sparse matrix."""
     rows, cols = matrix.shape
     return matrix.toarray() if rows * cols <= DENSE_ENTRIES else matrix
+
+
+@njit(cache=True)
+def _offset(indptr: NDArray[Any], indices: NDArray[Any], data: FloatArray, x: FloatArray,
+            x_star: FloatArray) -> FloatArray:
+    """A x - x* for CSR arrays of A: scipy's product loop (each row's products summed in
+    stored order from 0), so the same bits, without its ~4 µs of call overhead (a fresh
+    instance computes c once per control step)."""
+    out = np.empty(indptr.shape[0] - 1)
+    for i in range(out.shape[0]):
+        total = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            total += data[e] * x[indices[e]]
+        out[i] = total - x_star[i]
+    return out
 
 
 Operand: TypeAlias = FloatArray | sparse.csr_array
@@ -482,7 +498,10 @@ class PrimalProblem:
     @cached_property
     def offset(self) -> FloatArray:
         """c = A x̂ - x*, so that the control error is ||c + B u||²."""
-        return np.asarray(self.A @ self.x_hat).ravel() - self.x_star
+        A = self.A
+        if isinstance(A, sparse.csr_array | sparse.csr_matrix) and A.dtype == np.float64:
+            return _offset(A.indptr, A.indices, A.data, self.x_hat, self.x_star)
+        return np.asarray(A @ self.x_hat).ravel() - self.x_star
 
     @cached_property
     def offset_gradient(self) -> FloatArray:

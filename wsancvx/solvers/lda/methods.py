@@ -22,6 +22,7 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 from wsancvx.options import Option, choice, flag, integer, non_negative, number, positive
 from wsancvx.problem import PrimalProblem
@@ -75,6 +76,29 @@ def _state(problem: PrimalProblem, lam_hat: FloatArray) -> dict[str, Any]:
         return {"poi": [], "lam_hat": []}
     poi = problem.delay.poi
     return LazyDict(lambda: {"poi": poi.tolist(), "lam_hat": lam_hat.tolist()})
+
+
+@njit(cache=True)
+def _recall(memory: FloatArray, poi: IntArray, rows: IntArray) -> FloatArray:
+    """The remembered λ̂ of each row in ``rows`` by its POI (0 for a POI never seen)."""
+    out = np.zeros(rows.shape[0])
+    for a in range(rows.shape[0]):
+        p = poi[rows[a]]
+        if p < memory.shape[0]:
+            out[a] = memory[p]
+    return out
+
+
+@njit(cache=True)
+def _store(memory: FloatArray, poi: IntArray, lam_hat: FloatArray) -> bool:
+    """memory[poi] = lam_hat (the last of equal POIs wins, as NumPy's assignment); False,
+    storing nothing, when a POI lies beyond the memory."""
+    for i in range(poi.shape[0]):
+        if poi[i] >= memory.shape[0]:
+            return False
+    for i in range(poi.shape[0]):
+        memory[poi[i]] = lam_hat[i]
+    return True
 
 
 def _start_u(problem: PrimalProblem, warm_start: SolveResult | None) -> FloatArray:
@@ -169,10 +193,10 @@ class LDAMethod(Method):
         if problem.delay is None or not problem.delay.m:
             return
         poi = problem.delay.poi
-        top = int(poi.max()) + 1
-        if top > len(self._memory):
+        if not _store(self._memory, poi, lam_hat):  # a POI beyond the memory: grow it
+            top = int(poi.max()) + 1
             self._memory = np.concatenate([self._memory, np.zeros(top - len(self._memory))])
-        self._memory[poi] = lam_hat
+            _store(self._memory, poi, lam_hat)
 
     def _solve(self, problem: PrimalProblem, warm_start: SolveResult | None) -> RawSolution:
         start = time.perf_counter()
@@ -231,16 +255,10 @@ class LDAMethod(Method):
         """λ̂ of the multi-actuator rows from the previous step, by POI (0 for new rows)."""
         if warm is None or problem.delay is None or not len(rows):
             return np.zeros(len(rows))
-        pois = problem.delay.poi[rows]
-        if int(pois.max()) < len(self._memory):
-            remembered = self._memory[pois]
-        else:
-            remembered = np.zeros(len(rows))
-            known = pois < len(self._memory)
-            remembered[known] = self._memory[pois[known]]
+        remembered = _recall(self._memory, problem.delay.poi, rows)
         if warm.extras.get("lda_state") is self._last_state:
             return remembered  # our own last result: the memory holds its values already
-        return _previous_multipliers(warm, pois, remembered)
+        return _previous_multipliers(warm, problem.delay.poi[rows], remembered)
 
 
 class PaperLDAMethod(Method):

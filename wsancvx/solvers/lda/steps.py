@@ -204,10 +204,18 @@ def count_broadcast(step: Any, phase: str, active: BoolArray,
 def local_data(layout: Layout, problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
     """q = B'c per actuator and c'c per subsystem (the constant of its control error)."""
     q = 0.5 * problem.offset_gradient  # B'c exactly (2 B'c is shared with the certificate)
-    valid = layout.state_label >= 0
-    cc = np.bincount(layout.state_label[valid], problem.offset[valid] ** 2,
-                     minlength=layout.n_sub)
-    return q, np.asarray(cc, dtype=np.float64)
+    return q, _subsystem_constants(layout.state_label, problem.offset, layout.n_sub)
+
+
+@njit(cache=True)
+def _subsystem_constants(label: IntArray, offset: FloatArray, n_sub: int) -> FloatArray:
+    """c'c of each subsystem over its states (label -1: in none), summed in state order
+    (``np.bincount``'s order, so the same bits, without its NumPy call overheads)."""
+    cc = np.zeros(n_sub)
+    for p in range(label.shape[0]):
+        if label[p] >= 0:
+            cc[label[p]] += offset[p] * offset[p]
+    return cc
 
 
 def collect(layout: Layout, steps: list[ClassStep], rows: IntArray, n_a: int) -> Run:
