@@ -207,7 +207,6 @@ class LDAMethod(Method):
         u0 = _start_u(problem, warm)
         setup = time.perf_counter() - start
         run = self._run_step(layout, problem, groups, u0, lam_hat0, fresh)
-        assert run.grad is not None  # the compiled engine keeps ∇_u L
         lam_energy, lam_delay, lam_hat = run_multipliers(problem, run.u, run.grad, rows,
                                                          run.lam_hat)
         solve = time.perf_counter() - start - setup

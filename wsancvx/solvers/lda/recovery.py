@@ -93,8 +93,8 @@ def _run_multipliers(u: FloatArray, grad: FloatArray, lo: FloatArray, hi: FloatA
     return lam_energy, lam_delay, lam_delay * budget
 
 
-def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray, rows: IntArray,
-                    lam_hat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray | None,
+                    rows: IntArray, lam_hat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`recover_multipliers` of a run of ``lda`` in one compiled call.
 
     Parameters
@@ -102,7 +102,8 @@ def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray, row
     problem
         The instance.
     u, grad
-        The outputs and ∇_u L at them without the bound multipliers (the run's).
+        The outputs and ∇_u L at them without the bound multipliers (the run's; None:
+        evaluated here).
     rows, lam_hat
         The multi-actuator rows and their normalised multipliers λ̂ = λ (T_th - T_d).
 
@@ -114,6 +115,11 @@ def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray, row
     """
     lo, hi = problem.box
     indptr, cols, values, budget = problem.delay_csr
+    if grad is None:  # an engine that does not keep ∇_u L (the tests' NumPy oracle)
+        lam_delay = np.zeros(len(budget))
+        lam_delay[rows] = lam_hat / budget[rows]
+        lam_energy, lam_delay = recover_multipliers(problem, u, lam_delay)
+        return lam_energy, lam_delay, lam_delay * budget
     return _run_multipliers(u, grad, lo, hi, problem.u_min, problem.u_max,  # type: ignore[no-any-return]
                             problem.energy_radius, problem.energy_weight, indptr, cols,
                             values, budget, rows, lam_hat)
