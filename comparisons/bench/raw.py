@@ -19,9 +19,12 @@ the scaled-N presets (n_a = 300, 3000) and the dense family
 ``preset("paper", roi=60, r_x=8, n_a=N, n_p=N, n_s=3N)`` (N = 40, 100, 200), infeasible
 rows relaxed as the loop does. Each timed call gets its own fresh copy of the instance
 (nothing cached from another method). Medians over the warm steps; ratios are of medians.
-The kernel's share of an ``lda`` step is the time spent in its compiled size-class calls
-over the whole ``solve()``. Accuracy: the largest |J_lda - J_ref| / |J_ref| over the steps
-where the reference (``clarabel``, else ``clarabel-direct``) is certified optimal.
+The time per part of an ``lda`` step (the pre-check, the kernel's compiled size-class calls,
+the certificate, the rest) comes from a second ``lda`` chain over the same steps whose
+parts are clocked (:class:`PartClock`), so that the wrappers do not slow the timed one; the
+kernel's share is its kernel time over its whole ``solve()``. Accuracy: the largest
+|J_lda - J_ref| / |J_ref| over the steps where the reference (``clarabel``, else
+``clarabel-direct``) is certified optimal.
 
 Warm-up (compiles, first builds) is paid before timing and reported apart. Markdown goes to
 stdout and, stamped, to ``results/bench_raw.md`` (``.quick.md`` with ``--quick``), the facts
@@ -34,6 +37,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,7 +50,7 @@ from wsancvx.problem.construction import relax_infeasible_rows
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.scenario import ScenarioConfig, build_scenario, preset
 from wsancvx.simulation.noise_free import problem_sequence
-from wsancvx.solvers import available_methods, make_method
+from wsancvx.solvers import available_methods, base, make_method
 from wsancvx.solvers.clarabel_direct import ClarabelDirectMethod
 from wsancvx.solvers.lda import kernel
 from wsancvx.solvers.structure import scaling
@@ -71,7 +75,9 @@ class Times:
     """Per-step measurements of one family (seconds, gaps)."""
 
     lda: list[float] = field(default_factory=list)
-    kernel: list[float] = field(default_factory=list)
+    clocked: list[float] = field(default_factory=list)
+    parts: dict[str, list[float]] = field(
+        default_factory=lambda: {label: [] for label, _, _ in PARTS})
     own: dict[str, list[float]] = field(default_factory=lambda: {"power": [], "soc": []})
     own_reported: dict[str, list[float]] = field(default_factory=lambda: {"power": [],
                                                                           "soc": []})
@@ -85,28 +91,39 @@ class Times:
     referenced: int = 0
 
 
-class KernelClock:
-    """Time spent in the compiled size-class calls of the lda kernel (a thin wrapper)."""
+class PartClock:
+    """Time spent in one module-level function while inside ``with`` (a thin wrapper)."""
 
-    def __init__(self) -> None:
+    def __init__(self, module: Any, name: str) -> None:
         self.seconds = 0.0
-        self._inner: Callable[..., Any] = kernel.run_class
+        self._module, self._name = module, name
+        self._inner: Callable[..., Any] = getattr(module, name)
 
-    def __enter__(self) -> KernelClock:
+    def __enter__(self) -> PartClock:
         inner = self._inner
 
-        def clocked(*args: Any) -> Any:
+        def clocked(*args: Any, **kwargs: Any) -> Any:
             start = time.perf_counter()
             try:
-                return inner(*args)
+                return inner(*args, **kwargs)
             finally:
                 self.seconds += time.perf_counter() - start
 
-        setattr(kernel, "run_class", clocked)  # noqa: B010 (a module global, typed as a Dispatcher)
+        setattr(self._module, self._name, clocked)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        setattr(kernel, "run_class", self._inner)  # noqa: B010
+        setattr(self._module, self._name, self._inner)
+
+
+#: The parts of an lda step timed apart: (label, module, the function the step calls there).
+#: The rest of the step is the warm start, the layout test, the multiplier recovery, the
+#: ledger and state, and the result objects.
+PARTS: tuple[tuple[str, Any, str], ...] = (
+    ("pre-check", base, "is_feasible"),
+    ("kernel", kernel, "run_class"),
+    ("certificate", base, "certify_with_objective"),
+)
 
 
 def fresh(problem: PrimalProblem) -> PrimalProblem:
@@ -153,21 +170,28 @@ def own_solve(method: ClarabelDirectMethod, problem: PrimalProblem
 def measure(family: Family, ipopt_max: int) -> Times:
     """Every method on every step of one family, interleaved."""
     lda, cvxpy = make_method("lda"), make_method("clarabel")
+    clocked = make_method("lda")  # the same steps again, its parts clocked
     ipopt = make_method("ipopt") if "ipopt" in available_methods() and \
         family.n_a <= ipopt_max else None
     direct = make_method("clarabel-direct")
     own = {cone: ClarabelDirectMethod(cone=cone) for cone in ("power", "soc")}
     first = family.problems[0]
     WARMUP.run(f"{family.label}: first step of every method (builds, compiles)",
-               _first_step, first, lda, cvxpy, ipopt, direct, own)
+               _first_step, first, lda, cvxpy, ipopt, direct, own, clocked)
     times = Times()
     previous: SolveResult = lda.solve(fresh(first))
+    previous_clocked: SolveResult = clocked.solve(fresh(first))
     for problem in family.problems[1:]:
-        with KernelClock() as clock:
-            previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
+        previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
         times.lda.append(wall)
-        times.kernel.append(clock.seconds)
         times.lda_certified += previous.status is Status.OPTIMAL
+        with ExitStack() as stack:
+            clocks = [stack.enter_context(PartClock(module, name)) for _, module, name in PARTS]
+            previous_clocked, wall = timed(clocked.solve, fresh(problem),
+                                           warm_start=previous_clocked)
+        times.clocked.append(wall)
+        for (label, _, _), clock in zip(PARTS, clocks, strict=True):
+            times.parts[label].append(clock.seconds)
         for cone, method in own.items():
             seconds, reported, solved = own_solve(method, fresh(problem))
             times.own[cone].append(seconds)
@@ -218,6 +242,10 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
              "ms | own / lda | clarabel-direct ms | CVXPY -> Clarabel ms | Ipopt ms | kernel "
              "share | lda µs per actuator | max gap to reference |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    labels = [label for label, _, _ in PARTS]
+    parts = ["| instances | lda µs (clocked) | " + " | ".join(f"{label} µs" for label in labels)
+             + " | rest µs | kernel share |",
+             "| --- | --- | " + "--- | " * len(labels) + "--- | --- |"]
     certification = ["| instances | lda certified | Clarabel own `Solved` (power) | "
                      "clarabel-direct certified | steps with a certified reference |",
                      "| --- | --- | --- | --- | --- |"]
@@ -229,7 +257,13 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
         best_cone = "power" if own_power <= own_soc else "soc"
         lda_ms = _ms(t.lda)
         ratio = best / lda_ms
-        share = statistics.median(k / w for k, w in zip(t.kernel, t.lda, strict=True))
+        share = statistics.median(k / w for k, w in zip(t.parts["kernel"], t.clocked,
+                                                        strict=True))
+        rest = [w - sum(t.parts[label][i] for label in labels)
+                for i, w in enumerate(t.clocked)]
+        parts.append(f"| {family.label} | {1e6 * median(t.clocked):.1f} | "
+                     + " | ".join(f"{1e6 * median(t.parts[label]):.1f}" for label in labels)
+                     + f" | {1e6 * median(rest):.1f} | {100 * share:.0f} % |")
         gap = max(t.gaps, default=float("nan"))
         ipopt = f"{_ms(t.ipopt):.2f}" if t.ipopt else "-"
         table.append(
@@ -244,19 +278,27 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
         facts.update({f"{key}_lda_ms": f"{lda_ms:.3f}", f"{key}_own_ms": f"{best:.3f}",
                       f"{key}_ratio": f"{ratio:.1f}x", f"{key}_cvxpy_ms": f"{_ms(t.cvxpy):.2f}",
                       f"{key}_ipopt_ms": ipopt, f"{key}_kernel_share": f"{100 * share:.0f} %",
-                      f"{key}_gap": f"{gap:.1e}"})
+                      f"{key}_gap": f"{gap:.1e}",
+                      f"{key}_rest_us": f"{1e6 * median(rest):.1f}"})
         target = TARGETS.get(family.n_a) if not family.label.startswith("dense") else None
         if target is not None:
             met = ratio >= target and gap <= ACCURACY
             facts[f"{key}_verdict"] = (f"{ratio:.1f}x (target {target:.0f}x, gap {gap:.1e}): "
                                        + ("met" if met else "not met"))
     facts["table"] = "\n".join(table)
+    facts["parts_table"] = "\n".join(parts)
     lines = [*header, "## Per-step time", "", *table, "",
              "Kernel share: time in the compiled size-class calls of the lda kernel over the "
-             "whole `solve()`; the rest is the pre-check, the warm start, the multiplier "
-             "recovery, the certificate and the result objects. Max gap: the largest "
+             "whole `solve()` (from the table below). Max gap: the largest "
              "|J_lda - J_ref| / |J_ref| over the steps with a certified reference "
-             f"(target <= {ACCURACY:.0e}).", "", "## Certification", "", *certification, "",
+             f"(target <= {ACCURACY:.0e}).", "", "## Time per part of an lda step", "",
+             *parts, "",
+             "The same warm steps solved by a second `lda` chain whose parts are clocked "
+             "(medians; the lda column of the table above is timed without the wrappers, "
+             "which add ~0.3 µs per wrapped call): the pre-check's compiled verdict, the "
+             "kernel's compiled size-class calls, the certificate (which also gives J), and "
+             "the rest: warm start, layout test, multiplier recovery, ledger, state and "
+             "result objects.", "", "## Certification", "", *certification, "",
              *WARMUP.markdown()]
     return "\n".join(lines) + "\n", facts
 

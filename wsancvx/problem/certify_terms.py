@@ -18,7 +18,6 @@ only them.
 from __future__ import annotations
 
 import math
-
 from typing import Any
 
 import numpy as np
@@ -36,8 +35,11 @@ VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP, FINITE =
 ACTIVE_TOL = 1e-7
 
 
-def b_csr(problem: PrimalProblem) -> tuple[NDArray[np.integer[Any]], NDArray[np.integer[Any]],
-                                            FloatArray]:
+#: An index array as scipy stores it (int32 or int64).
+Index = NDArray[np.integer[Any]]
+
+
+def b_csr(problem: PrimalProblem) -> tuple[Index, Index, FloatArray]:
     """B's CSR arrays (row pointer, columns, values), shared by instances with the same B.
 
     The index arrays keep scipy's integer type (int32 or int64; each compiles its own
@@ -132,7 +134,7 @@ def _delay_terms(u: FloatArray, indptr: IntArray, cols: IntArray, values: FloatA
 
 
 @njit(cache=True)
-def _objective(u: FloatArray, offset: FloatArray, b_ptr: IntArray, b_col: IntArray,
+def _objective(u: FloatArray, offset: FloatArray, b_ptr: Index, b_col: Index,
                b_val: FloatArray, weight_alpha: float, residual: FloatArray) -> float:
     """J(u) = ||c + B u||² + α Δ k_p ||u||²; fills ``residual`` with c + B u."""
     j1 = 0.0
@@ -177,7 +179,7 @@ def _violation(u: FloatArray, weight: float, E_res: FloatArray, u_min: FloatArra
 def _upper_bound(u: FloatArray, J: float, violation: float, feasible: bool, lo: FloatArray,
                  hi: FloatArray, u_cap: FloatArray, row_slack: FloatArray, indptr: IntArray,
                  cols: IntArray, values: FloatArray, budget: FloatArray, offset: FloatArray,
-                 b_ptr: IntArray, b_col: IntArray, b_val: FloatArray, weight_alpha: float,
+                 b_ptr: Index, b_col: Index, b_val: FloatArray, weight_alpha: float,
                  residual: FloatArray) -> float:
     """J at a feasible point near u (certificate.feasible_upper_bound)."""
     if violation == 0.0:
@@ -206,7 +208,7 @@ def _upper_bound(u: FloatArray, J: float, violation: float, feasible: bool, lo: 
 
 @njit(cache=True)
 def terms(u: FloatArray, lam_energy: FloatArray, lam_delay: FloatArray, alpha: float,
-          weight: float, offset: FloatArray, b_ptr: IntArray, b_col: IntArray,
+          weight: float, offset: FloatArray, b_ptr: Index, b_col: Index,
           b_val: FloatArray, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
           indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
           ) -> FloatArray:

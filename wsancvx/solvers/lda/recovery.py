@@ -94,7 +94,8 @@ def _run_multipliers(u: FloatArray, grad: FloatArray, lo: FloatArray, hi: FloatA
 
 
 def run_multipliers(problem: PrimalProblem, u: FloatArray, grad: FloatArray | None,
-                    rows: IntArray, lam_hat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+                    rows: IntArray, lam_hat: FloatArray
+                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`recover_multipliers` of a run of ``lda`` in one compiled call.
 
     Parameters
