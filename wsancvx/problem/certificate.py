@@ -33,6 +33,7 @@ from scipy import sparse
 from scipy.optimize import nnls
 from scipy.sparse.csgraph import connected_components
 
+from wsancvx.problem import certify_terms as ct
 from wsancvx.problem.primal import PrimalProblem
 from wsancvx.typing import FloatArray
 
@@ -332,8 +333,6 @@ def _compiled_terms(problem: PrimalProblem, u: FloatArray, lam_energy: FloatArra
                     ) -> tuple[tuple[Certificate, float], bool]:
     """((certificate, J), whether the multipliers are finite) from one pass of
     :func:`~wsancvx.problem.certify_terms.terms`."""
-    from wsancvx.problem import certify_terms as ct  # compiled on first use
-
     lam_t = lam_delay if lam_delay is not None and problem.m_delay else _NO_ROWS
     v = ct.certificate_terms(problem, u, lam_energy, lam_t).tolist()
     certificate = Certificate(v[ct.VIOLATION], v[ct.STATIONARITY], v[ct.COMPLEMENTARITY],

@@ -132,7 +132,7 @@ class LazyDict(dict[str, Any]):
     _PENDING = "__pending__"
 
     def __init__(self, build: Callable[[], dict[str, Any]]) -> None:
-        super().__init__({self._PENDING: True})
+        dict.__init__(self, _PENDING_ITEMS)
         self._build: Callable[[], dict[str, Any]] | None = build
 
     def _fill(self) -> None:
@@ -238,3 +238,7 @@ class LazyDict(dict[str, Any]):
     def __ior__(self, other: Any) -> LazyDict:  # type: ignore[override]
         self.update(other)
         return self
+
+
+#: The placeholder storage of a :class:`LazyDict` not yet built.
+_PENDING_ITEMS = {LazyDict._PENDING: True}
