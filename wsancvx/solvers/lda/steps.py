@@ -203,7 +203,9 @@ def count_broadcast(step: Any, phase: str, active: BoolArray,
 
 def local_data(layout: Layout, problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
     """q = B'c per actuator and c'c per subsystem (the constant of its control error)."""
-    q = 0.5 * problem.offset_gradient  # B'c exactly (2 B'c is shared with the certificate)
+    # B'c by the same product as PrimalProblem.offset_gradient (= 2 B'c: scaling by 2 and
+    # back is exact, so these are its bits halved), without its two extra array operations
+    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
     return q, _subsystem_constants(layout.state_label, problem.offset, layout.n_sub)
 
 
