@@ -465,7 +465,7 @@ class PrimalProblem:
         return problem
 
     # ----------------------------------------------------------------- sizes
-    @property
+    @cached_property
     def n_a(self) -> int:
         """Number of actuators (variables)."""
         return int(self.B.shape[1])
@@ -480,10 +480,10 @@ class PrimalProblem:
         """Number of delay rows."""
         return 0 if self.delay is None else self.delay.m
 
-    @property
+    @cached_property
     def delay_csr(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
         """(indptr, columns, values, budget): :attr:`DelayRows.entries` and the rows' budgets;
-        empty arrays (one row pointer) without delay rows."""
+        empty arrays (one row pointer) without delay rows (kept: a solve reads it ~6 times)."""
         if self.delay is None or not self.delay.m:
             empty = np.zeros(0, dtype=np.int64)
             return np.zeros(1, dtype=np.int64), empty, np.zeros(0), np.zeros(0)
