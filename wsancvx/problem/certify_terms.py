@@ -18,25 +18,34 @@ only them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 
 from wsancvx.problem.primal import PrimalProblem
 from wsancvx.typing import FloatArray, IntArray
 
-#: Positions in the array :func:`terms` returns.
-VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP = range(7)
+#: Positions in the array :func:`terms` returns (``FINITE``: 1 when every multiplier given
+#: is finite, else 0 — non-finite multipliers prove nothing, and ``certify`` then fits its own).
+VIOLATION, OBJECTIVE, STATIONARITY, COMPLEMENTARITY, LOWER, UPPER, GAP, FINITE = range(8)
 #: Margin (relative to the bound scale) within which an output is at an end of the box, as
 #: :func:`wsancvx.problem.certificate.projected_residual`.
 ACTIVE_TOL = 1e-7
 
 
-def b_csr(problem: PrimalProblem) -> tuple[IntArray, IntArray, FloatArray]:
-    """B's CSR arrays (row pointer, columns, values), shared by instances with the same B."""
+#: An index array as scipy stores it (int32 or int64).
+Index = NDArray[np.integer[Any]]
+
+
+def b_csr(problem: PrimalProblem) -> tuple[Index, Index, FloatArray]:
+    """B's CSR arrays (row pointer, columns, values), shared by instances with the same B.
+
+    The index arrays keep scipy's integer type (int32 or int64; each compiles its own
+    specialisation of :func:`terms`): converting them would copy both on every call."""
     B = problem.B_csr
-    return B.indptr.astype(np.int64, copy=False), B.indices.astype(np.int64, copy=False), \
-        np.asarray(B.data, dtype=np.float64)
+    return B.indptr, B.indices, np.asarray(B.data, dtype=np.float64)
 
 
 def delay_entries(problem: PrimalProblem) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
@@ -125,7 +134,7 @@ def _delay_terms(u: FloatArray, indptr: IntArray, cols: IntArray, values: FloatA
 
 
 @njit(cache=True)
-def _objective(u: FloatArray, offset: FloatArray, b_ptr: IntArray, b_col: IntArray,
+def _objective(u: FloatArray, offset: FloatArray, b_ptr: Index, b_col: Index,
                b_val: FloatArray, weight_alpha: float, residual: FloatArray) -> float:
     """J(u) = ||c + B u||² + α Δ k_p ||u||²; fills ``residual`` with c + B u."""
     j1 = 0.0
@@ -170,7 +179,7 @@ def _violation(u: FloatArray, weight: float, E_res: FloatArray, u_min: FloatArra
 def _upper_bound(u: FloatArray, J: float, violation: float, feasible: bool, lo: FloatArray,
                  hi: FloatArray, u_cap: FloatArray, row_slack: FloatArray, indptr: IntArray,
                  cols: IntArray, values: FloatArray, budget: FloatArray, offset: FloatArray,
-                 b_ptr: IntArray, b_col: IntArray, b_val: FloatArray, weight_alpha: float,
+                 b_ptr: Index, b_col: Index, b_val: FloatArray, weight_alpha: float,
                  residual: FloatArray) -> float:
     """J at a feasible point near u (certificate.feasible_upper_bound)."""
     if violation == 0.0:
@@ -199,24 +208,33 @@ def _upper_bound(u: FloatArray, J: float, violation: float, feasible: bool, lo: 
 
 @njit(cache=True)
 def terms(u: FloatArray, lam_energy: FloatArray, lam_delay: FloatArray, alpha: float,
-          weight: float, offset: FloatArray, b_ptr: IntArray, b_col: IntArray,
+          weight: float, offset: FloatArray, b_ptr: Index, b_col: Index,
           b_val: FloatArray, E_res: FloatArray, u_min: FloatArray, u_max: FloatArray,
           indptr: IntArray, cols: IntArray, values: FloatArray, budget: FloatArray
           ) -> FloatArray:
-    """(violation, J, stationarity, complementarity, lower, upper, gap) of a point.
+    """(violation, J, stationarity, complementarity, lower, upper, gap, finite) of a point.
 
     ``lam_energy`` and ``lam_delay`` are the multipliers as given (negative parts are
-    dropped here, as in ``reference_certificate``). The implied box, the bound scale and
+    dropped here, as in ``reference_certificate``); ``finite`` says whether all of them are
+    finite (when not, the other terms mean nothing). J is returned also where the violation
+    is not finite (the other terms are then ±inf). The implied box, the bound scale and
     the feasibility check (u_cap, the rows' slack at it) are derived here from the same
     data and by the same operations as the problem's own properties.
     """
     n, n_p, m = u.shape[0], offset.shape[0], budget.shape[0]
     e_lo, hi, lo, scale = _boxes(weight, E_res, u_min, u_max, indptr, cols, values, budget)
     inf = math.inf
-    out = np.array([inf, inf, inf, inf, -inf, inf, inf])
+    out = np.array([inf, inf, inf, inf, -inf, inf, inf, 1.0])
+    for j in range(lam_energy.shape[0]):
+        if not math.isfinite(lam_energy[j]):
+            out[FINITE] = 0.0
+    for i in range(lam_delay.shape[0]):
+        if not math.isfinite(lam_delay[i]):
+            out[FINITE] = 0.0
     residual = np.empty(n_p)
     weight_alpha = alpha * weight
     J = _objective(u, offset, b_ptr, b_col, b_val, weight_alpha, residual)
+    out[OBJECTIVE] = J
     G = np.empty(m)
     _delay_terms(u, indptr, cols, values, G)
     violation = _violation(u, weight, E_res, u_min, u_max, scale, G, budget)
