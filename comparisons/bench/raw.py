@@ -1,7 +1,7 @@
 """A warm ``lda`` step against the raw solver: Clarabel's own solve, without CVXPY.
 
-Run ``python -m comparisons.bench.raw [--quick]``. On the same fresh instances, interleaved
-step by step in one run, it times:
+Run ``python -m comparisons.bench.raw [--quick] [--rounds R]``. On the same fresh instances,
+in one run, it times:
 
 - ``lda``: the whole :meth:`Method.solve` (pre-check, both layers, multiplier recovery,
   certificate, result), warm-started from its previous step;
@@ -18,7 +18,12 @@ Instances: the warm steps (k >= 2) of closed loops, seed 0, of the paper preset 
 the scaled-N presets (n_a = 300, 3000) and the dense family
 ``preset("paper", roi=60, r_x=8, n_a=N, n_p=N, n_s=3N)`` (N = 40, 100, 200), infeasible
 rows relaxed as the loop does. Each timed call gets its own fresh copy of the instance
-(nothing cached from another method). Medians over the warm steps; ratios are of medians.
+(nothing cached from another method). Each method solves the warm steps back to back, as
+in a closed loop of its own; ``lda`` and Clarabel's own solve, the pair the ratios compare,
+alternate in ``R`` rounds (3 by default) and their medians are over all rounds' steps. The
+``lda`` step is also timed interleaved, right after the CVXPY and Ipopt solves of the same
+step (caches evicted by them): its own column and ratio. Medians over the warm steps;
+ratios are of medians.
 The time per part of an ``lda`` step (the pre-check, the kernel's compiled size-class calls,
 the certificate, the rest) comes from a second ``lda`` chain over the same steps whose
 parts are clocked (:class:`PartClock`), so that the wrappers do not slow the timed one; the
@@ -75,6 +80,7 @@ class Times:
     """Per-step measurements of one family (seconds, gaps)."""
 
     lda: list[float] = field(default_factory=list)
+    lda_cold: list[float] = field(default_factory=list)
     clocked: list[float] = field(default_factory=list)
     parts: dict[str, list[float]] = field(
         default_factory=lambda: {label: [] for label, _, _ in PARTS})
@@ -167,36 +173,46 @@ def own_solve(method: ClarabelDirectMethod, problem: PrimalProblem
     return wall, float(solution.solve_time), str(solution.status) == "Solved"
 
 
-def measure(family: Family, ipopt_max: int) -> Times:
-    """Every method on every step of one family, interleaved."""
-    lda, cvxpy = make_method("lda"), make_method("clarabel")
-    clocked = make_method("lda")  # the same steps again, its parts clocked
+def measure(family: Family, ipopt_max: int, rounds: int) -> Times:
+    """Every method on every warm step of one family, method by method.
+
+    Each method solves the warm steps back to back, as it would in a closed loop of its
+    own, so that no method is timed on caches another one has just evicted (Clarabel's own
+    solve runs right after its untimed load in any order). The pair the ratios compare,
+    ``lda`` and Clarabel's own solve, alternate ``rounds`` times, a fresh ``lda`` chain each
+    round, so that a drift in the machine's load reaches both; the medians are over all
+    rounds' steps. The other methods run once. ``lda`` is also timed interleaved, right
+    after the CVXPY and Ipopt solves of each step (``lda_cold``: caches evicted).
+    """
+    cvxpy = make_method("clarabel")
     ipopt = make_method("ipopt") if "ipopt" in available_methods() and \
         family.n_a <= ipopt_max else None
     direct = make_method("clarabel-direct")
     own = {cone: ClarabelDirectMethod(cone=cone) for cone in ("power", "soc")}
-    first = family.problems[0]
+    first, warm_steps = family.problems[0], family.problems[1:]
     WARMUP.run(f"{family.label}: first step of every method (builds, compiles)",
-               _first_step, first, lda, cvxpy, ipopt, direct, own, clocked)
+               _first_step, first, make_method("lda"), cvxpy, ipopt, direct, own)
     times = Times()
-    previous: SolveResult = lda.solve(fresh(first))
-    previous_clocked: SolveResult = clocked.solve(fresh(first))
-    for problem in family.problems[1:]:
-        previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
-        times.lda.append(wall)
-        times.lda_certified += previous.status is Status.OPTIMAL
-        with ExitStack() as stack:
-            clocks = [stack.enter_context(PartClock(module, name)) for _, module, name in PARTS]
-            previous_clocked, wall = timed(clocked.solve, fresh(problem),
-                                           warm_start=previous_clocked)
-        times.clocked.append(wall)
-        for (label, _, _), clock in zip(PARTS, clocks, strict=True):
-            times.parts[label].append(clock.seconds)
+    results: list[SolveResult] = []
+    for _ in range(rounds):
+        lda = make_method("lda")
+        previous: SolveResult = lda.solve(fresh(first))
+        results = []
+        for problem in warm_steps:
+            previous, wall = timed(lda.solve, fresh(problem), warm_start=previous)
+            times.lda.append(wall)
+            results.append(previous)
         for cone, method in own.items():
-            seconds, reported, solved = own_solve(method, fresh(problem))
-            times.own[cone].append(seconds)
-            times.own_reported[cone].append(reported)
-            times.own_solved += solved and cone == "power"
+            for problem in warm_steps:
+                seconds, reported, solved = own_solve(method, fresh(problem))
+                times.own[cone].append(seconds)
+                times.own_reported[cone].append(reported)
+    times.lda_certified = sum(r.status is Status.OPTIMAL for r in results)
+    times.own_solved = sum(own_solve(own["power"], fresh(p))[2] for p in warm_steps)
+    _clock_parts(times, first, warm_steps)
+    cold = make_method("lda")
+    previous_cold: SolveResult = cold.solve(fresh(first))
+    for problem, result in zip(warm_steps, results, strict=True):
         result_direct, wall = timed(direct.solve, fresh(problem))
         times.direct.append(wall)
         times.direct_certified += result_direct.status is Status.OPTIMAL
@@ -204,14 +220,31 @@ def measure(family: Family, ipopt_max: int) -> Times:
         times.cvxpy.append(wall)
         if ipopt is not None:
             times.ipopt.append(timed(ipopt.solve, fresh(problem))[1])
+        previous_cold, wall = timed(cold.solve, fresh(problem), warm_start=previous_cold)
+        times.lda_cold.append(wall)
         if reference.status is not Status.OPTIMAL:
             reference = result_direct
-        if reference.status is Status.OPTIMAL and previous.objective is not None:
+        if reference.status is Status.OPTIMAL and result.objective is not None:
             assert reference.objective is not None
             times.referenced += 1
-            times.gaps.append(abs(previous.objective - reference.objective)
+            times.gaps.append(abs(result.objective - reference.objective)
                               / max(abs(reference.objective), 1e-300))
     return times
+
+
+def _clock_parts(times: Times, first: PrimalProblem, warm_steps: list[PrimalProblem]
+                 ) -> None:
+    """The time per part of each warm step, on an lda chain of its own whose parts are
+    clocked (the wrappers add ~0.3 µs per wrapped call, so the timed chains have none)."""
+    clocked = make_method("lda")
+    previous: SolveResult = clocked.solve(fresh(first))
+    for problem in warm_steps:
+        with ExitStack() as stack:
+            clocks = [stack.enter_context(PartClock(module, name)) for _, module, name in PARTS]
+            previous, wall = timed(clocked.solve, fresh(problem), warm_start=previous)
+        times.clocked.append(wall)
+        for (label, _, _), clock in zip(PARTS, clocks, strict=True):
+            times.parts[label].append(clock.seconds)
 
 
 def _first_step(problem: PrimalProblem, *methods: Any) -> None:
@@ -232,16 +265,18 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
     facts: dict[str, str] = {}
     header = ["# lda against the raw solver: Clarabel's own solve, CVXPY -> Clarabel, Ipopt",
               "", f"numpy {np.__version__}; {'quick' if args.quick else 'full'} run, one "
-              "interleaved run. Medians over warm steps (k >= 2) of closed loops, seed 0; "
+              f"run. Medians over warm steps (k >= 2) of closed loops, seed 0; each method "
+              "solves them back to back (lda and Clarabel's own solve alternating in "
+              f"{args.rounds} rounds, medians over all rounds' steps; the others once); "
               "every timed call on its own fresh copy of the instance. lda, clarabel-direct, "
               "CVXPY -> Clarabel and Ipopt: the whole `solve()` (pre-check and certificate "
               "included). Clarabel own: `DefaultSolver.solve()` on matrices built and loaded "
               "beforehand (wall; Clarabel's reported `solve_time` in its own column), the "
               "faster of the power-cone and second-order-cone forms.", ""]
     table = ["| instances | steps | lda ms | Clarabel own ms (power / soc) | Clarabel reported "
-             "ms | own / lda | clarabel-direct ms | CVXPY -> Clarabel ms | Ipopt ms | kernel "
+             "ms | own / lda | lda ms interleaved (own / lda) | clarabel-direct ms | CVXPY -> Clarabel ms | Ipopt ms | kernel "
              "share | lda µs per actuator | max gap to reference |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     labels = [label for label, _, _ in PARTS]
     parts = ["| instances | lda µs (clocked) | " + " | ".join(f"{label} µs" for label in labels)
              + " | rest µs | kernel share |",
@@ -250,8 +285,8 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
                      "clarabel-direct certified | steps with a certified reference |",
                      "| --- | --- | --- | --- | --- |"]
     for family in families(args.quick):
-        t = measure(family, args.ipopt_max)
-        steps = len(t.lda)
+        t = measure(family, args.ipopt_max, args.rounds)
+        steps = len(t.lda_cold)
         own_power, own_soc = _ms(t.own["power"]), _ms(t.own["soc"])
         best = min(own_power, own_soc)
         best_cone = "power" if own_power <= own_soc else "soc"
@@ -268,7 +303,8 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
         ipopt = f"{_ms(t.ipopt):.2f}" if t.ipopt else "-"
         table.append(
             f"| {family.label} | {steps} | {lda_ms:.3f} | {own_power:.3f} / {own_soc:.3f} | "
-            f"{_ms(t.own_reported[best_cone]):.3f} | {ratio:.1f}x | {_ms(t.direct):.2f} | "
+            f"{_ms(t.own_reported[best_cone]):.3f} | {ratio:.1f}x | "
+            f"{_ms(t.lda_cold):.3f} ({best / _ms(t.lda_cold):.1f}x) | {_ms(t.direct):.2f} | "
             f"{_ms(t.cvxpy):.2f} | {ipopt} | {100 * share:.0f} % | "
             f"{1e3 * lda_ms / family.n_a:.1f} | {gap:.1e} |")
         certification.append(f"| {family.label} | {t.lda_certified}/{steps} | "
@@ -289,7 +325,11 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
     facts["parts_table"] = "\n".join(parts)
     lines = [*header, "## Per-step time", "", *table, "",
              "Kernel share: time in the compiled size-class calls of the lda kernel over the "
-             "whole `solve()` (from the table below). Max gap: the largest "
+             "whole `solve()` (from the table below). lda interleaved: the same steps on "
+             "another lda chain, each solved right after CVXPY and Ipopt solved it (their "
+             "work evicts lda's data from the caches; Clarabel's own solve always runs right "
+             "after its untimed load), with the ratio to Clarabel's own solve. Max gap: the "
+             "largest "
              "|J_lda - J_ref| / |J_ref| over the steps with a certified reference "
              f"(target <= {ACCURACY:.0e}).", "", "## Time per part of an lda step", "",
              *parts, "",
@@ -310,6 +350,8 @@ def main(argv: list[str] | None = None) -> str:
                         help="shorter loops, n_a up to 300, dense N up to 100")
     parser.add_argument("--ipopt-max", type=int, default=3000,
                         help="largest n_a at which Ipopt is also timed")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="alternating rounds of lda and Clarabel's own solve")
     parser.add_argument("--out", help="another Markdown path (default: results/bench_raw"
                         "[.quick].md)")
     args = parser.parse_args(argv)
