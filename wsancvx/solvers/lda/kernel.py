@@ -639,6 +639,10 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     CG does not converge within its cap, ``fallbacks[0]`` counts it and the system is
     factorised as with 0 (``dense``).
     """
+    if s.head_solver == 2:
+        d, dMd = _model_reduced(P, terms, jac, curv, grad, g, lam, free, reg, const)
+        warm[:] = d
+        return d, dMd
     if s.head_solver == 1:
         d, dMd, ok = _model_cg(P, terms, jac, curv, grad, g, lam, free, reg, const, nb_ptr,
                                nb_idx, warm)
@@ -716,6 +720,127 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
     rhs_d = _newton_rhs(terms, g, free, offset, const)
     return _nnqp_cg(ptr, col, val, P, curv, free, nb_ptr, nb_idx, reg, rhs_d, -lam, warm,
                     2 * m + 3, const)
+
+
+# ---- the head's QP on the rows that move (head_solver = "reduced") -------------------------
+# On dense subsystems every actuator is in a multi-actuator row (the rows are the
+# subsystem's POIs), so a Schur complement on the delay-free outputs has nothing to
+# eliminate. What dominates ``dense`` there is the head's bound-constrained QP: m = n rows,
+# each active-set iteration a full m × m factorisation although only a few rows are unbound
+# (the rest are slack at λ = 0 or pinned at d = -λ). Here M = J_F X with X = H_FF⁻¹ J_F'
+# (f × m, from the one factorisation of H_FF) is kept as the two factors: each active-set
+# iteration factorises only Q_UU on the unbound rows U (a × a, built in O(a² f)), and every
+# product Q v goes through the factors in O(m f). The active-set rule is :func:`_nnqp`'s.
+
+
+@njit(cache=True)
+def _lowrank_apply(Jf: FloatArray, X: FloatArray, reg: FloatArray, v: FloatArray,
+                   y: FloatArray, out: FloatArray) -> None:
+    """out = (J_F X + diag(reg)) v through the factors (``y``: f floats of work)."""
+    m, f = Jf.shape
+    for a in range(f):
+        total = 0.0
+        for c in range(m):
+            total += X[a, c] * v[c]
+        y[a] = total
+    for r in range(m):
+        total = reg[r] * v[r]
+        for a in range(f):
+            total += Jf[r, a] * y[a]
+        out[r] = total
+
+
+@njit(cache=True)
+def _nnqp_reduced(Jf: FloatArray, X: FloatArray, reg: FloatArray, g: FloatArray,
+                  lb: FloatArray, max_iter: int, qp_tol: float) -> FloatArray:
+    """:func:`_nnqp` on Q = J_F X + diag(reg) held as its factors: the same active sets,
+    each solved on the unbound rows only (a × a instead of m × m)."""
+    m, f = Jf.shape
+    d = lb.copy()
+    if m == 0:
+        return d
+    bound = np.empty(m, dtype=np.bool_)
+    g_max = 1.0
+    for i in range(m):
+        bound[i] = lb[i] >= 0 and g[i] <= 0
+        g_max = max(g_max, abs(g[i]))
+    tiny = qp_tol * g_max
+    t, Qv, y = np.empty(m), np.empty(m), np.empty(f)
+    unbound = np.empty(m, dtype=np.int64)
+    for _ in range(max_iter):
+        a = 0
+        for i in range(m):
+            t[i] = lb[i] if bound[i] else 0.0
+            if not bound[i]:
+                unbound[a] = i
+                a += 1
+        U = unbound[:a]
+        _lowrank_apply(Jf, X, reg, t, y, Qv)  # Q[:, B] lb_B (0 on U's diagonal: t_U = 0)
+        Qt, rhs = np.empty((a, a)), np.empty((a, 1))
+        for p in range(a):
+            i = U[p]
+            rhs[p, 0] = g[i] - Qv[i]
+            for q in range(a):
+                total = 0.0
+                for b in range(f):
+                    total += Jf[i, b] * X[b, U[q]]
+                Qt[p, q] = total
+            Qt[p, p] += reg[i]
+        dU = _solve(Qt, rhs)[:, 0]
+        d[:] = lb
+        below = False
+        for p in range(a):
+            i = U[p]
+            d[i] = dU[p]
+            if d[i] < lb[i] - tiny:
+                bound[i] = below = True
+        if below:
+            continue
+        _lowrank_apply(Jf, X, reg, d, y, Qv)
+        released = False
+        for i in range(m):
+            if bound[i] and g[i] - Qv[i] > tiny:
+                bound[i], released = False, True
+        if not released:
+            break
+    return np.maximum(d, lb)
+
+
+@njit(cache=True)
+def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
+                   grad: FloatArray, g: FloatArray, lam: FloatArray,
+                   free: NDArray[np.bool_], reg: FloatArray, const: Record
+                   ) -> tuple[FloatArray, float]:
+    """:func:`_model` with M kept as J_F X (X = H_FF⁻¹ J_F', one factorisation of H_FF with
+    the offset's right-hand side) and the QP by :func:`_nnqp_reduced`. Returns d, d'Md."""
+    m = terms.shape[0]
+    idx = np.flatnonzero(free)
+    f = idx.shape[0]
+    Jf, X = np.zeros((m, f)), np.zeros((f, m))
+    offset = np.zeros(m)
+    if f:
+        H = np.empty((f, f))
+        rhs = np.empty((f, m + 1))
+        for a in range(f):
+            for b in range(f):
+                H[a, b] = 2.0 * P[idx[a], idx[b]]
+            H[a, a] = curv[idx[a]]
+            for r in range(m):
+                rhs[a, r] = jac[r, idx[a]]
+            rhs[a, m] = grad[idx[a]]
+        Z = _solve(H, rhs)
+        for a in range(f):
+            for r in range(m):
+                X[a, r] = Z[a, r]
+        for r in range(m):
+            for a in range(f):
+                Jf[r, a] = jac[r, idx[a]]
+                offset[r] += Jf[r, a] * Z[a, m]
+    rhs_d = _newton_rhs(terms, g, free, offset, const)
+    d = _nnqp_reduced(Jf, X, reg, rhs_d, -lam, 2 * m + 3, const.qp_tol)
+    Md, y = np.empty(m), np.empty(f)
+    _lowrank_apply(Jf, X, np.zeros(m), d, y, Md)
+    return d, _dot(d, Md)
 
 
 @njit(cache=True)

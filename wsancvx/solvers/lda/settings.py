@@ -54,8 +54,10 @@ class Settings(NamedTuple):
 #: The head's dual Newton solvers, by name: ``dense`` factorises (LU) the dual Hessian
 #: (dense, O(n³) in the subsystem's size), ``cg`` solves matrix-free by preconditioned
 #: conjugate gradients through the sparse structure of P and of the rows (falling back to
-#: the factorisation when CG does not converge within its cap).
-HEAD_SOLVERS: tuple[str, ...] = ("dense", "cg")
+#: the factorisation when CG does not converge within its cap), ``reduced`` factorises as
+#: ``dense`` but keeps the dual Hessian as its two factors J_F (H_FF⁻¹ J_F') and solves the
+#: QP's active-set systems on the unbound rows only.
+HEAD_SOLVERS: tuple[str, ...] = ("dense", "cg", "reduced")
 
 
 class Constants(NamedTuple):
