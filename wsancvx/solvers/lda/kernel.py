@@ -60,10 +60,11 @@ on-disk compile cache, which Numba keys on this file, cannot go stale.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, objmode
 from numpy.typing import NDArray
 
 from wsancvx.problem import PrimalProblem
@@ -85,6 +86,17 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _UNIT = 1.0 / 9007199254740992.0  # 2^-53: the top 53 bits of a draw as a float in [0, 1)
+
+#: Seconds the heads spent in their dual steps (:func:`_dual_step`) since the last reset,
+#: and how many steps: accumulated only under ``Settings.time_head`` (a measurement for
+#: ``comparisons.bench.lda_dense``; each timed step leaves compiled code twice, ~µs).
+HEAD_CLOCK = np.zeros(2)
+
+
+def _clock_head(start: float) -> None:
+    """Add the time since ``start`` (``time.perf_counter``) to :data:`HEAD_CLOCK`."""
+    HEAD_CLOCK[0] += time.perf_counter() - start
+    HEAD_CLOCK[1] += 1.0
 
 
 @njit(cache=True)
@@ -1108,8 +1120,15 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     fallbacks = np.zeros(1, dtype=np.int64)
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
+        started = 0.0
+        if s.time_head:
+            with objmode(started="float64"):
+                started = time.perf_counter()
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
                               rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks)
+        if s.time_head:
+            with objmode():
+                _clock_head(started)
         _reply(rpa, cnt, waiting, True, loss, stream)
         u_t[:] = u
         views_t[:, :] = views

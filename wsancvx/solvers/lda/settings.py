@@ -38,6 +38,9 @@ class Settings(NamedTuple):
     newton_steps: int = 1
     #: How the head solves its dual Newton system: an index into :data:`HEAD_SOLVERS`.
     head_solver: int = 0
+    #: 1: time the heads' dual steps into ``kernel.HEAD_CLOCK`` (a benchmark's switch, not
+    #: an option of the method: set it with ``settings._replace(time_head=1)``).
+    time_head: int = 0
 
     @classmethod
     def make(cls, tol_gap: float = 1e-9, tol_violation: float = 1e-9,
