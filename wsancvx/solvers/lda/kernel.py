@@ -372,46 +372,12 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: f
     Started from the components that sit on their bound with a non-positive gradient (rows
     at λ = 0 that are slack): solve on the free set, bind every component that falls below
     its bound, release every bound one whose reduced gradient is positive. It usually settles
-    in one or two solves; ``max_iter`` keeps a cycle finite.
+    in one or two solves; ``max_iter`` keeps a cycle finite. (:func:`_nnqp_columns` with Q
+    given whole.)
     """
     m = g.shape[0]
-    d = lb.copy()
-    if m == 0:
-        return d
-    bound = np.empty(m, dtype=np.bool_)
-    g_max = 1.0
-    for i in range(m):
-        bound[i] = lb[i] >= 0 and g[i] <= 0
-        g_max = max(g_max, abs(g[i]))
-    tiny = qp_tol * g_max
-    Qt, rhs = np.empty((m, m)), np.empty((m, 1))
-    for _ in range(max_iter):
-        # the free rows of Q with the bound components moved to the right-hand side
-        for i in range(m):
-            Qt[i, :] = 0.0
-            if bound[i]:
-                Qt[i, i], rhs[i, 0] = 1.0, lb[i]
-                continue
-            rhs[i, 0] = g[i]
-            for c in range(m):
-                if bound[c]:
-                    rhs[i, 0] -= Q[i, c] * lb[c]
-                else:
-                    Qt[i, c] = Q[i, c]
-        d = _solve(Qt, rhs)[:, 0]
-        below = False
-        for i in range(m):
-            if not bound[i] and d[i] < lb[i] - tiny:
-                bound[i] = below = True
-        if below:
-            continue
-        released = False
-        for i in range(m):
-            if bound[i] and g[i] - _dot(Q[i], d) > tiny:
-                bound[i], released = False, True
-        if not released:
-            break
-    return np.maximum(d, lb)
+    return _nnqp_columns(Q, np.ones(m, dtype=np.bool_), np.zeros((m, 0)), np.zeros((0, m)),
+                         np.zeros(m), g, lb, max_iter, qp_tol)
 
 
 # ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
@@ -737,37 +703,46 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
 # ---- the head's QP on the rows that move (head_solver = "reduced") -------------------------
 # On dense subsystems every actuator is in a multi-actuator row (the rows are the
 # subsystem's POIs), so a Schur complement on the delay-free outputs has nothing to
-# eliminate. What dominates ``dense`` there is the head's bound-constrained QP: m = n rows,
-# each active-set iteration a full m × m factorisation although only a few rows are unbound
-# (the rest are slack at λ = 0 or pinned at d = -λ). Here M = J_F X with X = H_FF⁻¹ J_F'
-# (f × m, from the one factorisation of H_FF) is kept as the two factors: each active-set
-# iteration factorises only Q_UU on the unbound rows U (a × a, built in O(a² f)), and every
-# product Q v goes through the factors in O(m f). The active-set rule is :func:`_nnqp`'s.
+# eliminate. What dominates there is the head's bound-constrained QP over all m = n rows:
+# each active-set iteration factorised the whole m × m system although only a few rows are
+# unbound (the others are slack at λ = 0, or pinned at d = -λ), and ``dense`` forms all of
+# M = J_F X (X = H_FF⁻¹ J_F') at O(m² f) although the QP reads only the columns of the rows
+# it ever frees or pins at d != 0. :func:`_nnqp_columns` is the active-set rule of
+# :func:`_nnqp` on the unbound rows only (a × a), reading Q's columns through a "held" mask;
+# ``reduced`` fills the columns of M on demand from the factors (m f each). Both give
+# ``dense``'s d to the last bit (the skipped terms are exact zeros), so the outer
+# iterations, the ledger and the certified result do not depend on the choice.
 
 
 @njit(cache=True)
-def _lowrank_apply(Jf: FloatArray, X: FloatArray, reg: FloatArray, v: FloatArray,
-                   y: FloatArray, out: FloatArray) -> None:
-    """out = (J_F X + diag(reg)) v through the factors (``y``: f floats of work)."""
+def _hold_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
+                  cols: IntArray) -> None:
+    """Q[:, c] = (J_F X)[:, c] for the columns c in ``cols`` not yet ``held``."""
     m, f = Jf.shape
-    for a in range(f):
-        total = 0.0
-        for c in range(m):
-            total += X[a, c] * v[c]
-        y[a] = total
-    for r in range(m):
-        total = reg[r] * v[r]
-        for a in range(f):
-            total += Jf[r, a] * y[a]
-        out[r] = total
+    for c in cols:
+        if held[c]:
+            continue
+        for r in range(m):
+            total = 0.0
+            for a in range(f):
+                total += Jf[r, a] * X[a, c]
+            Q[r, c] = total
+        held[c] = True
 
 
 @njit(cache=True)
-def _nnqp_reduced(Jf: FloatArray, X: FloatArray, reg: FloatArray, g: FloatArray,
-                  lb: FloatArray, max_iter: int, qp_tol: float) -> FloatArray:
-    """:func:`_nnqp` on Q = J_F X + diag(reg) held as its factors: the same active sets,
-    each solved on the unbound rows only (a × a instead of m × m)."""
-    m, f = Jf.shape
+def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
+                  reg: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int,
+                  qp_tol: float) -> FloatArray:
+    """max g'd - ½ d'(Q + diag(reg))d subject to d >= lb, by :func:`_nnqp`'s active sets.
+
+    Each iteration solves only on the unbound rows U (the bound ones are identity rows of
+    the full system, which its factorisation only carries along) and reads only the
+    columns of U and of the bound rows with lb != 0 (the support of d); a column not
+    ``held`` is filled from the factors first (:func:`_hold_columns`; ``held`` all true:
+    Q given whole).
+    """
+    m = g.shape[0]
     d = lb.copy()
     if m == 0:
         return d
@@ -777,42 +752,48 @@ def _nnqp_reduced(Jf: FloatArray, X: FloatArray, reg: FloatArray, g: FloatArray,
         bound[i] = lb[i] >= 0 and g[i] <= 0
         g_max = max(g_max, abs(g[i]))
     tiny = qp_tol * g_max
-    t, Qv, y = np.empty(m), np.empty(m), np.empty(f)
-    unbound = np.empty(m, dtype=np.int64)
+    Qt, rhs = np.empty((m, m)), np.empty((m, 1))
+    unbound, support = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
     for _ in range(max_iter):
-        a = 0
+        a, n = 0, 0
         for i in range(m):
-            t[i] = lb[i] if bound[i] else 0.0
             if not bound[i]:
                 unbound[a] = i
                 a += 1
-        U = unbound[:a]
-        _lowrank_apply(Jf, X, reg, t, y, Qv)  # Q[:, B] lb_B (0 on U's diagonal: t_U = 0)
-        Qt, rhs = np.empty((a, a)), np.empty((a, 1))
+            if not bound[i] or lb[i] != 0.0:
+                support[n] = i
+                n += 1
+        U, S = unbound[:a], support[:n]
+        _hold_columns(Q, held, Jf, X, S)
+        # the unbound rows of Q with the bound components moved to the right-hand side
         for p in range(a):
             i = U[p]
-            rhs[p, 0] = g[i] - Qv[i]
+            total = g[i]
+            for c in S:
+                if bound[c]:
+                    total -= Q[i, c] * lb[c]
+            rhs[p, 0] = total
             for q in range(a):
-                total = 0.0
-                for b in range(f):
-                    total += Jf[i, b] * X[b, U[q]]
-                Qt[p, q] = total
-            Qt[p, p] += reg[i]
-        dU = _solve(Qt, rhs)[:, 0]
+                Qt[p, q] = Q[i, U[q]]
+            Qt[p, p] = Q[i, i] + reg[i]
+        x = _solve(Qt[:a, :a], rhs[:a])[:, 0]
         d[:] = lb
         below = False
         for p in range(a):
             i = U[p]
-            d[i] = dU[p]
+            d[i] = x[p]
             if d[i] < lb[i] - tiny:
                 bound[i] = below = True
         if below:
             continue
-        _lowrank_apply(Jf, X, reg, d, y, Qv)
         released = False
         for i in range(m):
-            if bound[i] and g[i] - Qv[i] > tiny:
-                bound[i], released = False, True
+            if bound[i]:
+                total = 0.0
+                for c in S:
+                    total += (Q[i, c] + reg[i] if c == i else Q[i, c]) * d[c]
+                if g[i] - total > tiny:
+                    bound[i], released = False, True
         if not released:
             break
     return np.maximum(d, lb)
@@ -823,8 +804,9 @@ def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: Floa
                    grad: FloatArray, g: FloatArray, lam: FloatArray,
                    free: NDArray[np.bool_], reg: FloatArray, const: Record
                    ) -> tuple[FloatArray, float]:
-    """:func:`_model` with M kept as J_F X (X = H_FF⁻¹ J_F', one factorisation of H_FF with
-    the offset's right-hand side) and the QP by :func:`_nnqp_reduced`. Returns d, d'Md."""
+    """:func:`_model` with M = J_F X (X = H_FF⁻¹ J_F', from the one factorisation of H_FF
+    that also gives the offset) filled column by column as the QP reads it
+    (:func:`_nnqp_columns`). Returns d and d'Md."""
     m = terms.shape[0]
     idx = np.flatnonzero(free)
     f = idx.shape[0]
@@ -849,10 +831,16 @@ def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: Floa
                 Jf[r, a] = jac[r, idx[a]]
                 offset[r] += Jf[r, a] * Z[a, m]
     rhs_d = _newton_rhs(terms, g, free, offset, const)
-    d = _nnqp_reduced(Jf, X, reg, rhs_d, -lam, 2 * m + 3, const.qp_tol)
-    Md, y = np.empty(m), np.empty(f)
-    _lowrank_apply(Jf, X, np.zeros(m), d, y, Md)
-    return d, _dot(d, Md)
+    M, held = np.empty((m, m)), np.zeros(m, dtype=np.bool_)
+    d = _nnqp_columns(M, held, Jf, X, reg, rhs_d, -lam, 2 * m + 3, const.qp_tol)
+    dMd = 0.0  # d'Md over d's support, whose columns the QP's last iteration held
+    for r in range(m):
+        total = 0.0
+        for c in range(m):
+            if d[c] != 0.0:
+                total += M[r, c] * d[c]
+        dMd += d[r] * total
+    return d, dMd
 
 
 @njit(cache=True)
@@ -922,8 +910,9 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     Q = np.zeros((m, m))
     for r in range(m):
         for c in range(m):
-            for j in range(k):
-                Q[r, c] += aw[r, j] * aw[c, j]
+            if ok[r] and ok[c]:  # aw's other rows are 0
+                for j in range(k):
+                    Q[r, c] += aw[r, j] * aw[c, j]
     gq = np.where(ok, _matvec(aw, rhs), 0.0)
     ridge = const.entering_ridge * max(0.0, np.max(np.diag(Q))) + const.tiny
     for r in range(m):
