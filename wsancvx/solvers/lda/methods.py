@@ -109,9 +109,11 @@ class LDAMethod(Method):
         Initial Levenberg–Marquardt regularisation of the dual Newton step.
     head_solver
         How each head solves its dual Newton system: ``dense`` (LU factorisation, cubic in
-        the subsystem's size) or ``cg`` (matrix-free preconditioned conjugate gradients
+        the subsystem's size), ``cg`` (matrix-free preconditioned conjugate gradients
         through the sparse coupling, falling back to the factorisation when it does not
-        converge; the fallbacks are counted in ``extras["head_fallbacks"]``).
+        converge; the fallbacks are counted in ``extras["head_fallbacks"]``) or
+        ``reduced`` (``dense`` with the dual Hessian's columns formed only as the head's QP
+        reads them; the same result to the last bit).
     warm
         Whether to warm-start from ``warm_start`` (outputs and, by POI, multipliers).
     """
