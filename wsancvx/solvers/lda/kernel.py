@@ -375,9 +375,8 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: f
     in one or two solves; ``max_iter`` keeps a cycle finite. (:func:`_nnqp_columns` with Q
     given whole.)
     """
-    m = g.shape[0]
-    return _nnqp_columns(Q, np.ones(m, dtype=np.bool_), np.zeros((m, 0)), np.zeros((0, m)),
-                         np.zeros(m), g, lb, max_iter, qp_tol)
+    return _nnqp_columns(Q, np.empty(0, dtype=np.bool_), Q[:, :0], Q[:0, :], g[:0], g,
+                         lb, max_iter, qp_tol)
 
 
 # ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
@@ -717,8 +716,11 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
 @njit(cache=True)
 def _hold_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
                   cols: IntArray) -> None:
-    """Q[:, c] = (J_F X)[:, c] for the columns c in ``cols`` not yet ``held``."""
+    """Q[:, c] = (J_F X)[:, c] for the columns c in ``cols`` not yet ``held`` (none if
+    ``held`` is empty: Q given whole)."""
     m, f = Jf.shape
+    if held.shape[0] == 0:
+        return
     for c in cols:
         if held[c]:
             continue
@@ -739,8 +741,8 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
     Each iteration solves only on the unbound rows U (the bound ones are identity rows of
     the full system, which its factorisation only carries along) and reads only the
     columns of U and of the bound rows with lb != 0 (the support of d); a column not
-    ``held`` is filled from the factors first (:func:`_hold_columns`; ``held`` all true:
-    Q given whole).
+    ``held`` is filled from the factors first (:func:`_hold_columns`). ``held`` empty: Q
+    is given whole, and ``reg`` (then empty too) is not added.
     """
     m = g.shape[0]
     d = lb.copy()
@@ -753,7 +755,9 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
         g_max = max(g_max, abs(g[i]))
     tiny = qp_tol * g_max
     Qt, rhs = np.empty((m, m)), np.empty((m, 1))
-    unbound, support = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    index = np.empty(2 * m, dtype=np.int64)
+    unbound, support = index[:m], index[m:]
+    whole = held.shape[0] == 0
     for _ in range(max_iter):
         a, n = 0, 0
         for i in range(m):
@@ -775,7 +779,8 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
             rhs[p, 0] = total
             for q in range(a):
                 Qt[p, q] = Q[i, U[q]]
-            Qt[p, p] = Q[i, i] + reg[i]
+            if not whole:
+                Qt[p, p] = Q[i, i] + reg[i]
         x = _solve(Qt[:a, :a], rhs[:a])[:, 0]
         d[:] = lb
         below = False
@@ -791,7 +796,7 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
             if bound[i]:
                 total = 0.0
                 for c in S:
-                    total += (Q[i, c] + reg[i] if c == i else Q[i, c]) * d[c]
+                    total += (Q[i, c] + reg[i] if c == i and not whole else Q[i, c]) * d[c]
                 if g[i] - total > tiny:
                     bound[i], released = False, True
         if not released:
