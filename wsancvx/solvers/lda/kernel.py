@@ -60,10 +60,11 @@ on-disk compile cache, which Numba keys on this file, cannot go stale.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
-from numba import carray, njit, types
+from numba import carray, njit, objmode, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
@@ -87,6 +88,17 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _UNIT = 1.0 / 9007199254740992.0  # 2^-53: the top 53 bits of a draw as a float in [0, 1)
+
+#: Seconds the heads spent in their dual steps (:func:`_dual_step`) since the last reset,
+#: and how many steps: accumulated only under ``Settings.time_head`` (a measurement for
+#: ``comparisons.bench.lda_dense``; each timed step leaves compiled code twice, ~µs).
+HEAD_CLOCK = np.zeros(2)
+
+
+def _clock_head(start: float) -> None:
+    """Add the time since ``start`` (``time.perf_counter``) to :data:`HEAD_CLOCK`."""
+    HEAD_CLOCK[0] += time.perf_counter() - start
+    HEAD_CLOCK[1] += 1.0
 
 
 @intrinsic
@@ -390,58 +402,17 @@ def _qp_work_size(m: int) -> int:
 
 @njit(cache=True)
 def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: float,
-          work: FloatArray, bound: NDArray[np.bool_]) -> FloatArray:
+          work: FloatArray, bound: NDArray[np.bool_], index: IntArray) -> FloatArray:
     """max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite), by active sets.
 
     Started from the components that sit on their bound with a non-positive gradient (rows
     at λ = 0 that are slack): solve on the free set, bind every component that falls below
     its bound, release every bound one whose reduced gradient is positive. It usually settles
-    in one or two solves; ``max_iter`` keeps a cycle finite. ``work`` (at least
-    :func:`_qp_work_size` floats) and ``bound`` (m) are work space; d is returned as a view
-    of ``work``.
+    in one or two solves; ``max_iter`` keeps a cycle finite. (:func:`_nnqp_columns` with Q
+    given whole; ``work``, ``bound`` and ``index`` are its work space, d a view of ``work``.)
     """
-    m = g.shape[0]
-    d = work[:m]
-    d[:] = lb
-    if m == 0:
-        return d
-    g_max = 1.0
-    for i in range(m):
-        bound[i] = lb[i] >= 0 and g[i] <= 0
-        g_max = max(g_max, abs(g[i]))
-    tiny = qp_tol * g_max
-    Qt = work[m:m + m * m].reshape((m, m))
-    rhs = work[m + m * m:m + m * m + m].reshape((m, 1))
-    for _ in range(max_iter):
-        # the free rows of Q with the bound components moved to the right-hand side
-        for i in range(m):
-            Qt[i, :] = 0.0
-            if bound[i]:
-                Qt[i, i], rhs[i, 0] = 1.0, lb[i]
-                continue
-            rhs[i, 0] = g[i]
-            for c in range(m):
-                if bound[c]:
-                    rhs[i, 0] -= Q[i, c] * lb[c]
-                else:
-                    Qt[i, c] = Q[i, c]
-        _solve(Qt, rhs)
-        d[:] = rhs[:, 0]
-        below = False
-        for i in range(m):
-            if not bound[i] and d[i] < lb[i] - tiny:
-                bound[i] = below = True
-        if below:
-            continue
-        released = False
-        for i in range(m):
-            if bound[i] and g[i] - _dot(Q[i], d) > tiny:
-                bound[i], released = False, True
-        if not released:
-            break
-    for i in range(m):
-        d[i] = np.maximum(d[i], lb[i])
-    return d
+    return _nnqp_columns(Q, bound[:0], Q[:, :0], Q[:0, :], g[:0], g, lb, max_iter, qp_tol,
+                         work, bound, index)
 
 
 # ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
@@ -712,11 +683,15 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     M d = V ((V / T)² - 1) / 2, V the free terms, T = 1 - the pinned terms.
 
     Returns d (a view of ``work``, at least :func:`_model_work_size` floats; ``bound`` (m)
-    and ``idx_work`` (k) are work space too) and d'Md. ``s.head_solver`` 1 (``cg``) solves
+    and ``idx_work`` (k + 2 m) are work space too) and d'Md. ``s.head_solver`` 1 (``cg``) solves
     matrix-free (:func:`_nnqp_cg`, warm-started from ``warm``, the previous direction,
     which is overwritten with d); if a CG does not converge within its cap,
     ``fallbacks[0]`` counts it and the system is factorised as with 0 (``dense``).
     """
+    if s.head_solver == 2:
+        d, dMd = _model_reduced(P, terms, jac, curv, grad, g, lam, free, reg, const)
+        warm[:] = d
+        return d, dMd
     if s.head_solver == 1:
         d, dMd, ok = _model_cg(P, terms, jac, curv, grad, g, lam, free, reg, const, nb_ptr,
                                nb_idx, warm)
@@ -763,7 +738,8 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     for r in range(m):
         regularised[r, r] += reg[r]
         lb[r] = -lam[r]
-    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const.qp_tol, work[o:], bound)
+    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const.qp_tol, work[o:], bound,
+              idx_work[k:])
     warm[:] = d
     return d, _dot(d, _matvec(M, d, Md))
 
@@ -808,11 +784,168 @@ def _model_cg(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArra
                     2 * m + 3, const)
 
 
+# ---- the head's QP on the rows that move (head_solver = "reduced") -------------------------
+# On dense subsystems every actuator is in a multi-actuator row (the rows are the
+# subsystem's POIs), so a Schur complement on the delay-free outputs has nothing to
+# eliminate. What dominates there is the head's bound-constrained QP over all m = n rows:
+# each active-set iteration factorised the whole m × m system although only a few rows are
+# unbound (the others are slack at λ = 0, or pinned at d = -λ), and ``dense`` forms all of
+# M = J_F X (X = H_FF⁻¹ J_F') at O(m² f) although the QP reads only the columns of the rows
+# it ever frees or pins at d != 0. :func:`_nnqp_columns` is the active-set rule of
+# :func:`_nnqp` on the unbound rows only (a × a), reading Q's columns through a "held" mask;
+# ``reduced`` fills the columns of M on demand from the factors (m f each). Both give
+# ``dense``'s d to the last bit (the skipped terms are exact zeros), so the outer
+# iterations, the ledger and the certified result do not depend on the choice.
+
+
+@njit(cache=True)
+def _hold_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
+                  cols: IntArray) -> None:
+    """Q[:, c] = (J_F X)[:, c] for the columns c in ``cols`` not yet ``held`` (none if
+    ``held`` is empty: Q given whole)."""
+    m, f = Jf.shape
+    if held.shape[0] == 0:
+        return
+    for c in cols:
+        if held[c]:
+            continue
+        for r in range(m):
+            total = 0.0
+            for a in range(f):
+                total += Jf[r, a] * X[a, c]
+            Q[r, c] = total
+        held[c] = True
+
+
+@njit(cache=True)
+def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
+                  reg: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int,
+                  qp_tol: float, work: FloatArray, bound: NDArray[np.bool_], index: IntArray
+                  ) -> FloatArray:
+    """max g'd - ½ d'(Q + diag(reg))d subject to d >= lb, by :func:`_nnqp`'s active sets.
+
+    Each iteration solves only on the unbound rows U (the bound ones are identity rows of
+    the full system, which its factorisation only carries along) and reads only the
+    columns of U and of the bound rows with lb != 0 (the support of d); a column not
+    ``held`` is filled from the factors first (:func:`_hold_columns`). ``held`` empty: Q
+    is given whole, and ``reg`` (then empty too) is not added. ``work`` (at least
+    :func:`_qp_work_size` floats), ``bound`` (m) and ``index`` (2 m) are work space; d is
+    returned as a view of ``work``.
+    """
+    m = g.shape[0]
+    d = work[:m]
+    d[:] = lb
+    if m == 0:
+        return d
+    g_max = 1.0
+    for i in range(m):
+        bound[i] = lb[i] >= 0 and g[i] <= 0
+        g_max = max(g_max, abs(g[i]))
+    tiny = qp_tol * g_max
+    unbound, support = index[:m], index[m:2 * m]
+    whole = held.shape[0] == 0
+    for _ in range(max_iter):
+        a, n = 0, 0
+        for i in range(m):
+            if not bound[i]:
+                unbound[a] = i
+                a += 1
+            if not bound[i] or lb[i] != 0.0:
+                support[n] = i
+                n += 1
+        U, S = unbound[:a], support[:n]
+        _hold_columns(Q, held, Jf, X, S)
+        Qt = work[m:m + a * a].reshape((a, a))
+        rhs = work[m + m * m:m + m * m + a].reshape((a, 1))
+        # the unbound rows of Q with the bound components moved to the right-hand side
+        for p in range(a):
+            i = U[p]
+            total = g[i]
+            for c in S:
+                if bound[c]:
+                    total -= Q[i, c] * lb[c]
+            rhs[p, 0] = total
+            for q in range(a):
+                Qt[p, q] = Q[i, U[q]]
+            if not whole:
+                Qt[p, p] = Q[i, i] + reg[i]
+        _solve(Qt, rhs)
+        d[:] = lb
+        below = False
+        for p in range(a):
+            i = U[p]
+            d[i] = rhs[p, 0]
+            if d[i] < lb[i] - tiny:
+                bound[i] = below = True
+        if below:
+            continue
+        released = False
+        for i in range(m):
+            if bound[i]:
+                total = 0.0
+                for c in S:
+                    total += (Q[i, c] + reg[i] if c == i and not whole else Q[i, c]) * d[c]
+                if g[i] - total > tiny:
+                    bound[i], released = False, True
+        if not released:
+            break
+    for i in range(m):
+        d[i] = np.maximum(d[i], lb[i])
+    return d
+
+
+@njit(cache=True)
+def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
+                   grad: FloatArray, g: FloatArray, lam: FloatArray,
+                   free: NDArray[np.bool_], reg: FloatArray, const: Record
+                   ) -> tuple[FloatArray, float]:
+    """:func:`_model` with M = J_F X (X = H_FF⁻¹ J_F', from the one factorisation of H_FF
+    that also gives the offset) filled column by column as the QP reads it
+    (:func:`_nnqp_columns`). Returns d and d'Md."""
+    m = terms.shape[0]
+    idx = np.flatnonzero(free)
+    f = idx.shape[0]
+    Jf, X = np.zeros((m, f)), np.zeros((f, m))
+    offset = np.zeros(m)
+    if f:
+        H = np.empty((f, f))
+        rhs = np.empty((f, m + 1))
+        for a in range(f):
+            for b in range(f):
+                H[a, b] = 2.0 * P[idx[a], idx[b]]
+            H[a, a] = curv[idx[a]]
+            for r in range(m):
+                rhs[a, r] = jac[r, idx[a]]
+            rhs[a, m] = grad[idx[a]]
+        Z = _solve(H, rhs)
+        for a in range(f):
+            for r in range(m):
+                X[a, r] = Z[a, r]
+        for r in range(m):
+            for a in range(f):
+                Jf[r, a] = jac[r, idx[a]]
+                offset[r] += Jf[r, a] * Z[a, m]
+    rhs_d = _newton_rhs(terms, g, free, offset, const, np.empty(m))
+    M, held = np.empty((m, m)), np.zeros(m, dtype=np.bool_)
+    d = _nnqp_columns(M, held, Jf, X, reg, rhs_d, -lam, 2 * m + 3, const.qp_tol,
+                      np.empty(_qp_work_size(m)), np.empty(m, dtype=np.bool_),
+                      np.empty(2 * m, dtype=np.int64))
+    dMd = 0.0  # d'Md over d's support, whose columns the QP's last iteration held
+    for r in range(m):
+        total = 0.0
+        for c in range(m):
+            if d[c] != 0.0:
+                total += M[r, c] * d[c]
+        dMd += d[r] * total
+    return d, dMd
+
+
 @njit(cache=True)
 def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: FloatArray,
               in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
               status: FloatArray, g: FloatArray, const: Record, work: FloatArray,
-              flags: NDArray[np.bool_]) -> tuple[FloatArray, NDArray[np.bool_]]:
+              flags: NDArray[np.bool_], index: IntArray
+              ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The head's estimate of the multipliers of violated rows at λ = 0 (new or released).
 
     From λ = 0 the dual is curved the wrong way for Newton (the outputs respond to the first
@@ -824,7 +957,7 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     ∂_j J(u') = grad_j + 2 μ_j / u_j³ + 2 (P (u' - u))_j, from the bundle and P_i.
 
     Returns the estimates and which rows have one, views of the work space ``work`` (at
-    least :func:`_entering_work_size` floats) and ``flags`` (2 k + 2 m).
+    least :func:`_entering_work_size` floats), ``flags`` (2 k + 2 m) and ``index`` (2 m).
     """
     m, k = C.shape
     est, scale_r, gq = work[:m], work[m:2 * m], work[2 * m:3 * m]
@@ -888,8 +1021,9 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     for r in range(m):
         for c in range(m):
             Q[r, c] = 0.0
-            for j in range(k):
-                Q[r, c] += aw[r, j] * aw[c, j]
+            if ok[r] and ok[c]:  # aw's other rows are 0
+                for j in range(k):
+                    Q[r, c] += aw[r, j] * aw[c, j]
     _matvec(aw, rhs, gq)
     diag_max = Q[0, 0]
     for r in range(m):
@@ -900,7 +1034,7 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     ridge = const.entering_ridge * max(0.0, diag_max) + const.tiny
     for r in range(m):
         Q[r, r] += ridge if ok[r] else 1.0
-    fit = _nnqp(Q, gq, zero, 2 * m + 3, const.qp_tol, work[o:], bound)
+    fit = _nnqp(Q, gq, zero, 2 * m + 3, const.qp_tol, work[o:], bound, index)
     for r in range(m):
         est[r] = fit[r] if ok[r] else 0.0
     return est, ok
@@ -934,7 +1068,7 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
     of the Newton step and :func:`_entering` (not after a rejected trial). ``s.head_solver``
     picks how the Newton system is solved (:func:`_model`; ``warm``: the previous direction,
     ``fallbacks``: the count of CG solves that fell back to the factorisation). ``work``
-    (:func:`_head_work_size`), ``flags`` (:func:`_head_flag_size`) and ``idx_work`` (k) are
+    (:func:`_head_work_size`), ``flags`` (:func:`_head_flag_size`) and ``idx_work`` (k + 2 m) are
     the head's work space; the proposal is returned as a view of ``work``.
     """
     m, k = C.shape
@@ -998,7 +1132,7 @@ def _dual_step(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u:
         new[r] = max(lam[r] + t * d[r], 0.0)
     if extend:
         est, entering = _entering(P, hi, C, lam, u, in_row, terms, grad, status, g, const,
-                                  entering_work, entering_flags)
+                                  entering_work, entering_flags, idx_work[k:])
         for r in range(m):
             if entering[r]:
                 new[r] = max(new[r], est[r])
@@ -1073,7 +1207,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     in place. views and views_t (k × k on lossy links, else 0 × 0), waiting, pu and in_row
     (k), rpa_work (rows per actuator, then the neighbour lists: at least 2 k + 1 + k²),
     work (:func:`_work_size`), head_work (:func:`_head_work_size`), head_flags
-    (:func:`_head_flag_size`) and head_idx (k + 1) are work space, allocated once per size
+    (:func:`_head_flag_size`) and head_idx (1 + k + 2 m) are work space, allocated once per size
     class (an allocation costs about as much as a subsystem's inner round; the head's dual
     step carves its arrays from its own). Returns outer and inner iterations,
     whether it certified, gap, violation and how many of the head's CG solves fell back to
@@ -1102,7 +1236,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     scratch = rest[6 * k:8 * k]
     g, trial_g = rest[8 * k:8 * k + m], rest[8 * k + m:8 * k + 2 * m]
     direction = rest[8 * k + 2 * m:8 * k + 3 * m]  # the head's last Newton direction (CG)
-    fallbacks, idx_work = head_idx[k:k + 1], head_idx[:k]
+    fallbacks, idx_work = head_idx[:1], head_idx[1:]
     fallbacks[0] = 0
     inner = _inner(P, D, q, lo, hi, C, lam, u, views, s, loss, stream, nb_ptr, nb_idx, cnt,
                    pu, scratch)
@@ -1116,9 +1250,16 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     rho = s.rho0
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
+        started = 0.0
+        if s.time_head:
+            with objmode(started="float64"):
+                started = time.perf_counter()
         proposal = _dual_step(P, hi, C, lam, u, in_row, terms, grad, curv, status, g,
                               rho, extend, s, const, nb_ptr, nb_idx, direction, fallbacks,
                               head_work, head_flags, idx_work)
+        if s.time_head:
+            with objmode():
+                _clock_head(started)
         _reply(rpa, cnt, waiting, True, loss, stream)
         u_t[:] = u
         views_t[:, :] = views
@@ -1180,7 +1321,7 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     # every subsystem's arrays are carved from buffers sized for the class's largest
     floats = np.empty(2 * n + 2 * n_views * n_views + m_max * n + m_max + 5 * n
                       + _work_size(m_max, n) + _head_work_size(m_max, n))
-    ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + n + 1, dtype=np.int64)
+    ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + 1 + n + 2 * m_max, dtype=np.int64)
     flags = np.zeros(2 * n + _head_flag_size(m_max, n), dtype=np.bool_)
     stream = np.zeros(2, dtype=np.uint64)
     _run_class(_borrowed(P), _borrowed(D), _borrowed(gidx), _borrowed(size), _borrowed(sub),

@@ -38,6 +38,9 @@ class Settings(NamedTuple):
     newton_steps: int = 1
     #: How the head solves its dual Newton system: an index into :data:`HEAD_SOLVERS`.
     head_solver: int = 0
+    #: 1: time the heads' dual steps into ``kernel.HEAD_CLOCK`` (a benchmark's switch, not
+    #: an option of the method: set it with ``settings._replace(time_head=1)``).
+    time_head: int = 0
 
     @classmethod
     def make(cls, tol_gap: float = 1e-9, tol_violation: float = 1e-9,
@@ -54,8 +57,10 @@ class Settings(NamedTuple):
 #: The head's dual Newton solvers, by name: ``dense`` factorises (LU) the dual Hessian
 #: (dense, O(n³) in the subsystem's size), ``cg`` solves matrix-free by preconditioned
 #: conjugate gradients through the sparse structure of P and of the rows (falling back to
-#: the factorisation when CG does not converge within its cap).
-HEAD_SOLVERS: tuple[str, ...] = ("dense", "cg")
+#: the factorisation when CG does not converge within its cap), ``reduced`` factorises as
+#: ``dense`` but keeps the dual Hessian as its two factors J_F (H_FF⁻¹ J_F') and solves the
+#: QP's active-set systems on the unbound rows only.
+HEAD_SOLVERS: tuple[str, ...] = ("dense", "cg", "reduced")
 
 
 class Constants(NamedTuple):
