@@ -127,10 +127,14 @@ class Engine:
         Tolerances and caps.
     channel, solve
         The links (lossless or lossy) and the index of the solve (the message streams).
+    rho
+        Each subsystem's starting regularisation (None: ``settings.rho0``), overwritten with
+        its final one.
     """
 
     def __init__(self, layout: Layout, steps: list[ClassStep], settings: Settings,
-                 channel: Channel, solve: int) -> None:
+                 channel: Channel, solve: int, rho: FloatArray | None = None) -> None:
+        self.rho = np.full(layout.n_sub, settings.rho0) if rho is None else rho
         self.layout = layout
         self.steps = steps
         self.settings = settings
@@ -354,7 +358,7 @@ class Engine:
         lossy = not ch.lossless
         self.streams = Streams(ch, self.solve, step.cls.sub)
         views = np.repeat(step.u[:, None, :], n, axis=1) if lossy else None
-        rho = np.full(S, s.rho0)
+        rho = self.rho[step.cls.sub].copy()
         extend = np.ones(S, dtype=bool)
         last = np.ones(S, dtype=bool)
         u, views, count = self.inner_solve(step, last, step.u, views)
@@ -398,6 +402,7 @@ class Engine:
         step.done = done
         step.gap = h["gap"]
         step.viol = h["viol"]
+        self.rho[step.cls.sub] = rho
 
     def _to_head(self, step: ClassStep, active: BoolArray, b: dict[str, FloatArray]
                  ) -> tuple[dict[str, FloatArray], dict[str, FloatArray]]:
@@ -519,10 +524,10 @@ def nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, qp_tol: float,
 
 def run_oracle(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: FloatArray,
                lam_hat0: FloatArray, settings: Settings, channel: Channel, solve: int,
-               setup: bool) -> Run:
+               setup: bool, rho: FloatArray | None = None) -> Run:
     """One control step by the oracle (the signature of the kernel's ``run_step``)."""
     steps = prepare(layout, problem, groups, u0, lam_hat0)
-    engine = Engine(layout, steps, settings, channel, solve)
+    engine = Engine(layout, steps, settings, channel, solve, rho)
     engine.run()
     run = collect(layout, steps, groups.rows, problem.n_a)
     if setup:  # the set-up exchange of a new topology (counted once, by the layout)
@@ -534,8 +539,8 @@ class OracleLDA(LDAMethod):
     """``lda`` with the oracle in place of the compiled engine (same options)."""
 
     def _run_step(self, layout: Layout, problem: PrimalProblem, groups: RowGroups,
-                  u0: FloatArray, lam_hat0: FloatArray, fresh: bool) -> Run:
+                  u0: FloatArray, lam_hat0: FloatArray, fresh: bool, rho: FloatArray) -> Run:
         solve = self._solves
         self._solves += 1
         return run_oracle(layout, problem, groups, u0, lam_hat0, self.settings, self.channel,
-                          solve, fresh)
+                          solve, fresh, rho)

@@ -54,17 +54,18 @@ class _Recording(LDAMethod):
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
-        self.runs: list[tuple[Run, np.ndarray, int]] = []
+        self.runs: list[tuple[Run, np.ndarray, np.ndarray]] = []
 
     def _run_step(self, layout: Any, problem: PrimalProblem, groups: Any, u0: Any,
-                  lam_hat0: Any, fresh: bool) -> Run:
-        run = super()._run_step(layout, problem, groups, u0, lam_hat0, fresh)
-        self.runs.append((run, groups.rows, layout.n_sub))
+                  lam_hat0: Any, fresh: bool, rho: Any) -> Run:
+        run = super()._run_step(layout, problem, groups, u0, lam_hat0, fresh, rho)
+        # the heads' final regularisation, by actuator
+        self.runs.append((run, groups.rows, rho[layout.label].copy()))
         return run
 
 
-def _plain(problem: PrimalProblem, run: Run, rows: np.ndarray, sizes: list[int]
-           ) -> dict[str, Any]:
+def _plain(problem: PrimalProblem, run: Run, rows: np.ndarray, sizes: list[int],
+           rho: np.ndarray) -> dict[str, Any]:
     """What the step reports, computed the plain way from its run."""
     lam_delay = np.zeros(problem.m_delay)
     if len(rows):
@@ -78,7 +79,8 @@ def _plain(problem: PrimalProblem, run: Run, rows: np.ndarray, sizes: list[int]
     ledger.subsystem_size = sizes
     state = ({"poi": [], "lam_hat": []} if not problem.m_delay else
              {"poi": problem.delay.poi.tolist(),  # type: ignore[union-attr]
-              "lam_hat": (lam_delay * problem.delay.budget).tolist()})  # type: ignore[union-attr]
+              "lam_hat": (lam_delay * problem.delay.budget).tolist(),  # type: ignore[union-attr]
+              "rho": rho.tolist()})
     return {"lam_energy": lam_energy, "lam_delay": lam_delay, "ledger": ledger.to_dict(),
             "iterations": {"outer": ledger.n_lambda, "inner": ledger.n_u},
             "messages": ledger.messages, "state": state,
@@ -97,9 +99,9 @@ def test_a_warm_step_reports_what_the_plain_composition_gives(family: str, loss:
     for problem in _loop(*LOOPS[family]):
         problem = _fresh(problem)
         result = method.solve(problem, warm_start=previous)
-        run, rows, _ = method.runs[-1]
+        run, rows, rho = method.runs[-1]
         layout_sizes = result.extras["ledger"]["subsystems"]["size"]
-        plain = _plain(problem, run, rows, layout_sizes)
+        plain = _plain(problem, run, rows, layout_sizes, rho)
         assert result.u is not None and np.array_equal(result.u, run.u)
         assert np.array_equal(result.lam_energy, plain["lam_energy"])
         assert np.array_equal(result.lam_delay, plain["lam_delay"])

@@ -438,6 +438,9 @@ def _warm_chunk(warm: SolveResult | None, chunk: Chunk) -> SolveResult | None:
                                                      state.get("lam_hat", []), strict=False)
                  if int(p) in local]
         extras["lda_state"] = {"poi": [p for p, _ in pairs], "lam_hat": [v for _, v in pairs]}
+        rho = state.get("rho", [])
+        if len(rho) == len(warm.u):  # by actuator
+            extras["lda_state"]["rho"] = [rho[int(a)] for a in chunk.actuators]
     return SolveResult(method=warm.method, status=warm.status,
                        u=np.asarray(warm.u)[chunk.actuators], extras=extras)
 
@@ -455,6 +458,7 @@ def _assemble(problem: PrimalProblem, parts: Sequence[Chunk],
     have_multipliers = True
     poi: list[int] = []
     lam_hat: list[float] = []
+    rho = np.full(problem.n_a, np.nan)  # by actuator, where every chunk gives it
     for chunk, res in zip(parts, results, strict=True):
         if res.u is None:
             worst = max(results, key=lambda r: _SEVERITY[r.status])
@@ -472,12 +476,16 @@ def _assemble(problem: PrimalProblem, parts: Sequence[Chunk],
         if isinstance(state, dict):
             poi += [int(chunk.pois[p]) for p in state.get("poi", [])]
             lam_hat += [float(v) for v in state.get("lam_hat", [])]
+            if len(state.get("rho", [])) == len(chunk.actuators):
+                rho[chunk.actuators] = state["rho"]
     claims = [r.claimed_status or r.status for r in results]
     status = max(claims, key=lambda s: _SEVERITY[s])
     iterations = [r.iterations or {} for r in results]
     outer = max((it.get("outer", 0) for it in iterations), default=0)
     inner = max((it.get("inner", 0) for it in iterations), default=0)
     extras: dict[str, Any] = {"lda_state": {"poi": poi, "lam_hat": lam_hat}} if poi else {}
+    if poi and not np.isnan(rho).any():
+        extras["lda_state"]["rho"] = rho.tolist()
     extras["subsystems"] = int(sum(int(r.extras.get("subsystems", 0)) for r in results))
     return RawSolution(
         status=status, u=u, lam_energy=lam_energy if have_multipliers else None,

@@ -1199,8 +1199,8 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
                waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
                rpa_work: IntArray, work: FloatArray, head_work: FloatArray,
-               head_flags: NDArray[np.bool_], head_idx: IntArray
-               ) -> tuple[int, int, bool, float, float, int]:
+               head_flags: NDArray[np.bool_], head_idx: IntArray, rho: float
+               ) -> tuple[int, int, bool, float, float, int, float]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
@@ -1209,9 +1209,10 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     work (:func:`_work_size`), head_work (:func:`_head_work_size`), head_flags
     (:func:`_head_flag_size`) and head_idx (1 + k + 2 m) are work space, allocated once per size
     class (an allocation costs about as much as a subsystem's inner round; the head's dual
-    step carves its arrays from its own). Returns outer and inner iterations,
-    whether it certified, gap, violation and how many of the head's CG solves fell back to
-    the factorisation.
+    step carves its arrays from its own). ``rho``: the regularisation the head starts from.
+    Returns outer and inner iterations,
+    whether it certified, gap, violation, how many of the head's CG solves fell back to
+    the factorisation and the regularisation it ended with.
     """
     m, k = C.shape
     lossy = loss > 0.0
@@ -1247,7 +1248,6 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     _to_head(rpa, cnt, waiting, loss, stream, const)
     done = gap <= s.tol_gap and viol <= s.tol_violation
     extend = True
-    rho = s.rho0
     while not done and outer < s.max_outer:
         # the outputs as the head holds them: each bundle carries its sender's output
         started = 0.0
@@ -1290,7 +1290,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
             rho *= const.rho_grow
             extend = False
     _reply(rpa, cnt, waiting, False, loss, stream)  # the stop notice
-    return outer, inner, done, gap, viol, fallbacks[0]
+    return outer, inner, done, gap, viol, fallbacks[0], rho
 
 
 @njit(cache=True)
@@ -1302,7 +1302,7 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
               constants: Record, loss: float, seed: np.uint64, solve: np.uint64,
               u: FloatArray, lam: FloatArray, grad: FloatArray, counts: IntArray,
               outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
-              viol: FloatArray, fallbacks: IntArray) -> None:
+              viol: FloatArray, fallbacks: IntArray, rho: FloatArray) -> None:
     """Every subsystem of one size class, from the instance's global arrays.
 
     Each subsystem gathers what its actuators hold (bounds, q, its rows' normalised
@@ -1331,7 +1331,8 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
                _borrowed(lam0), _borrowed(u0), settings[0], constants[0], loss, seed, solve,
                _borrowed(u), _borrowed(lam), _borrowed(grad), _borrowed(counts),
                _borrowed(outer), _borrowed(inner), _borrowed(done), _borrowed(gap),
-               _borrowed(viol), _borrowed(fallbacks), m_max, _borrowed(floats),
+               _borrowed(viol), _borrowed(fallbacks), _borrowed(rho), m_max,
+               _borrowed(floats),
                _borrowed(ints), _borrowed(flags), _borrowed(stream))
     # the borrowed views above die with _run_class; these keep the buffers alive until then
     floats[0], ints[0], flags[0], stream[0] = 0.0, 0, False, np.uint64(0)
@@ -1346,7 +1347,8 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
                const: Record, loss: float, seed: np.uint64, solve: np.uint64,
                u: FloatArray, lam: FloatArray, grad: FloatArray, counts: IntArray,
                outer: IntArray, inner: IntArray, done: NDArray[np.bool_], gap: FloatArray,
-               viol: FloatArray, fallbacks: IntArray, m_max: int, floats: FloatArray,
+               viol: FloatArray, fallbacks: IntArray, rho: FloatArray, m_max: int,
+               floats: FloatArray,
                ints: IntArray, flags: NDArray[np.bool_], stream: NDArray[np.uint64]
                ) -> None:
     """:func:`run_class`'s loop over the subsystems, on borrowed arrays; ``floats``,
@@ -1393,9 +1395,9 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
                             waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
-                            head_flags, head_idx)
+                            head_flags, head_idx, rho[g_sub])
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result[:5]
-        fallbacks[g_sub] = result[5]
+        fallbacks[g_sub], rho[g_sub] = result[5], result[6]
         for a in range(m):
             lam[row_order[first + a]] = lam_s[a]
         for j in range(k):
@@ -1407,7 +1409,7 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
 
 def run_step(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: FloatArray,
              lam_hat0: FloatArray, settings: Settings, channel: Channel, solve: int,
-             setup: bool) -> Run:
+             setup: bool, rho: FloatArray | None = None) -> Run:
     """One control step of ``lda``, every size class compiled.
 
     Parameters
@@ -1426,6 +1428,9 @@ def run_step(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: Floa
         message streams).
     setup
         Whether the layout is new (its set-up exchange is counted).
+    rho
+        Per subsystem, the regularisation its head starts from (None: ``settings.rho0``
+        everywhere); overwritten with the one each head ended with.
     """
     lo, hi = problem.box
     q, cc = local_data(layout, problem)
@@ -1437,12 +1442,14 @@ def run_step(layout: Layout, problem: PrimalProblem, groups: RowGroups, u0: Floa
     start = np.minimum(np.maximum(u0, lo), hi)  # np.clip's result, without its wrapper
     seed, index = np.uint64(channel.seed), np.uint64(solve % 2**64)
     s, const = as_record(settings), as_record(CONSTANTS)
+    if rho is None:
+        rho = np.full(n_sub, settings.rho0)
     for cls in layout.classes:
         run_class(cls.P, cls.D, cls.gidx, cls.size, cls.sub, layout.act_local,
                   lo, hi, q, cc, groups.ptr, groups.order, rows, indptr, cols, values, budget,
                   lam_hat0, start, s, const, channel.loss, seed, index, run.u,
                   run.lam_hat, grad, run.counts, run.outer, run.inner, run.done, run.gap,
-                  run.viol, run.fallbacks)
+                  run.viol, run.fallbacks, rho)
     if setup:
         run.counts[0] += layout.setup_counts
     return run

@@ -34,7 +34,7 @@ from wsancvx.solvers.lda.layout import Layout, LayoutCache, RowGroups
 from wsancvx.solvers.lda.ledger import LazyDict, Ledger
 from wsancvx.solvers.lda.paper import PaperEngine, PaperSettings
 from wsancvx.solvers.lda.recovery import run_multipliers
-from wsancvx.solvers.lda.settings import HEAD_SOLVERS, Settings
+from wsancvx.solvers.lda.settings import CONSTANTS, HEAD_SOLVERS, Settings
 from wsancvx.solvers.lda.steps import Run
 from wsancvx.typing import FloatArray, IntArray
 
@@ -68,14 +68,23 @@ def _previous_multipliers(warm_start: SolveResult | None, pois: IntArray,
     return out
 
 
-def _state(problem: PrimalProblem, lam_hat: FloatArray) -> dict[str, Any]:
+def _state(problem: PrimalProblem, lam_hat: FloatArray, layout: Layout | None = None,
+           rho: FloatArray | None = None) -> dict[str, Any]:
     """What the next step warm-starts from: each row's POI and λ̂ = λ (T_th - T_d)
-    (``lam_hat``); its lists are built when first read (our own next step reads the
-    method's memory instead)."""
+    (``lam_hat``) and, given ``layout`` and ``rho`` (by subsystem), the regularisation
+    each actuator's head ended with; its lists are built when first read (our own next
+    step reads the method's memory instead)."""
     if problem.delay is None or not problem.delay.m:
         return {"poi": [], "lam_hat": []}
     poi = problem.delay.poi
-    return LazyDict(lambda: {"poi": poi.tolist(), "lam_hat": lam_hat.tolist()})
+
+    def lists() -> dict[str, list[Any]]:
+        out = {"poi": poi.tolist(), "lam_hat": lam_hat.tolist()}
+        if layout is not None and rho is not None:
+            out["rho"] = rho[layout.label].tolist()
+        return out
+
+    return LazyDict(lists)
 
 
 @njit(cache=True)
@@ -172,6 +181,8 @@ class LDAMethod(Method):
         self._last_state: dict[str, Any] | None = None
         self._last_groups: tuple[Any, ...] | None = None
         self._solves = 0  # with the seed, selects the message streams of a solve
+        # each head's regularisation at the end of the last solve, and its layout
+        self._regularisation: tuple[Layout, FloatArray] | None = None
 
     def _layout(self, problem: PrimalProblem) -> tuple[Layout, RowGroups, bool]:
         """The layout and row groups, re-used while topology and delay support repeat.
@@ -208,11 +219,13 @@ class LDAMethod(Method):
         lam_hat0 = self._start_multipliers(problem, rows, warm)
         u0 = _start_u(problem, warm)
         setup = time.perf_counter() - start
-        run = self._run_step(layout, problem, groups, u0, lam_hat0, fresh)
+        rho = self._start_regularisation(layout, warm)
+        run = self._run_step(layout, problem, groups, u0, lam_hat0, fresh, rho)
+        self._regularisation = (layout, rho)
         lam_energy, lam_delay, lam_hat = run_multipliers(problem, run.u, run.grad, rows,
                                                          run.lam_hat)
         solve = time.perf_counter() - start - setup
-        state = _state(problem, lam_hat)
+        state = _state(problem, lam_hat, layout, rho)
         self._remember(problem, lam_hat)
         self._last_state = state
         total = run.summary()
@@ -244,12 +257,29 @@ class LDAMethod(Method):
         )
 
     def _run_step(self, layout: Layout, problem: PrimalProblem, groups: RowGroups,
-                  u0: FloatArray, lam_hat0: FloatArray, fresh: bool) -> Run:
-        """Both layers on every subsystem (the compiled engine); counts the solve."""
+                  u0: FloatArray, lam_hat0: FloatArray, fresh: bool, rho: FloatArray) -> Run:
+        """Both layers on every subsystem (the compiled engine); counts the solve. ``rho``:
+        each head's starting regularisation, overwritten with its final one."""
         solve = self._solves
         self._solves += 1
         return run_step(layout, problem, groups, u0, lam_hat0, self.settings, self.channel,
-                        solve, fresh)
+                        solve, fresh, rho)
+
+    def _start_regularisation(self, layout: Layout, warm: SolveResult | None) -> FloatArray:
+        """Each head's starting Levenberg–Marquardt regularisation: the one it ended the
+        warm start's step with (a trust region carried over, like the multipliers: from
+        the result's ``lda_state`` by actuator, or from the method's memory for its own
+        last result), clipped to [``rho_carry`` ρ0, ρ0]; ρ0 without one."""
+        rho0 = self.settings.rho0
+        start = np.full(layout.n_sub, rho0)
+        if warm is None:
+            return start
+        state, last = warm.extras.get("lda_state"), self._regularisation
+        if last is not None and last[0] is layout and state is self._last_state:
+            start = last[1]
+        elif isinstance(state, dict) and len(state.get("rho", [])) == len(layout.label):
+            start[layout.label] = np.asarray(state["rho"], dtype=np.float64)
+        return np.clip(start, CONSTANTS.rho_carry * rho0, rho0)
 
     def _start_multipliers(self, problem: PrimalProblem, rows: IntArray,
                            warm: SolveResult | None) -> FloatArray:

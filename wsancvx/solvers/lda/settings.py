@@ -75,6 +75,12 @@ class Constants(NamedTuple):
     rho_grow: float = 10.0
     rho_shrink: float = 0.1
     rho_floor: float = 1e-12
+    #: A head that starts a warm step of its own loop (same layout, warm-started from this
+    #: method's last result) starts from the regularisation it ended the last step with,
+    #: clipped to [``rho_carry`` ρ0, ρ0]: near the last optimum the Newton model is good
+    #: (ρ0's damping would cost an outer iteration), while the floor keeps a step whose
+    #: problem changed (events, new rows) from starting undamped.
+    rho_carry: float = 1e-2
     #: An output within ``bound_tol * max(1, hi - lo)`` of a bound, pushed against it by the
     #: Lagrangian gradient, counts as resting on it (its bound status in the bundle).
     bound_tol: float = 1e-12
