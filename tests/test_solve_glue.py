@@ -27,7 +27,7 @@ from wsancvx.solvers import make_method
 from wsancvx.solvers.lda.ledger import Ledger
 from wsancvx.solvers.lda.methods import LDAMethod, _recall, _store
 from wsancvx.solvers.lda.recovery import recover_multipliers
-from wsancvx.solvers.lda.steps import Run, _subsystem_constants
+from wsancvx.solvers.lda.steps import Run, _local_data
 
 #: The loops of the check: (config, steps).
 LOOPS = {
@@ -147,15 +147,20 @@ def test_the_compiled_offset_has_scipys_bits() -> None:
         assert np.array_equal(_offset(A.indptr, A.indices, A.data, x, x_star), expected)
 
 
-def test_the_subsystem_constants_have_bincounts_bits() -> None:
+def test_the_local_data_are_scipys_product_and_bincounts_bits() -> None:
     rng = np.random.default_rng(1)
     for _ in range(40):
-        n_p, n_sub = int(rng.integers(1, 300)), int(rng.integers(1, 40))
+        n_p, n_a, n_sub = (int(rng.integers(1, 300)), int(rng.integers(1, 60)),
+                           int(rng.integers(1, 40)))
         label = rng.integers(-1, n_sub, n_p)
         offset = rng.standard_normal(n_p) * 10.0 ** rng.integers(-3, 3, n_p)
+        B = sparse.random_array((n_p, n_a), density=0.2, format="csr", rng=rng)
         valid = label >= 0
-        expected = np.bincount(label[valid], offset[valid] ** 2, minlength=n_sub)
-        assert np.array_equal(_subsystem_constants(label, offset, n_sub), expected)
+        q, cc = _local_data(B.indptr, B.indices, B.data, offset, label, n_sub, n_a)
+        # B'c as scipy's sparse transposed product sums it (B's rows in order)
+        assert np.array_equal(q, np.asarray(B.T @ offset).ravel())
+        assert np.array_equal(cc, np.bincount(label[valid], offset[valid] ** 2,
+                                              minlength=n_sub))
 
 
 def test_the_summary_matches_numpys_reductions() -> None:

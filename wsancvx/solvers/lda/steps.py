@@ -202,22 +202,27 @@ def count_broadcast(step: Any, phase: str, active: BoolArray,
 
 
 def local_data(layout: Layout, problem: PrimalProblem) -> tuple[FloatArray, FloatArray]:
-    """q = B'c per actuator and c'c per subsystem (the constant of its control error)."""
-    # B'c by the same product as PrimalProblem.offset_gradient (= 2 B'c: scaling by 2 and
-    # back is exact, so these are its bits halved), without its two extra array operations
-    q = np.asarray(problem.B_op_T @ problem.offset).ravel()
-    return q, _subsystem_constants(layout.state_label, problem.offset, layout.n_sub)
+    """q = B'c per actuator and c'c per subsystem (the constant of its control error), in
+    one compiled pass over B's CSR entries and the states."""
+    B = problem.B_csr
+    return _local_data(B.indptr, B.indices, np.asarray(B.data, dtype=np.float64),
+                       problem.offset, layout.state_label, layout.n_sub, problem.n_a)
 
 
 @njit(cache=True)
-def _subsystem_constants(label: IntArray, offset: FloatArray, n_sub: int) -> FloatArray:
-    """c'c of each subsystem over its states (label -1: in none), summed in state order
-    (``np.bincount``'s order, so the same bits, without its NumPy call overheads)."""
+def _local_data(indptr: IntArray, indices: IntArray, data: FloatArray, offset: FloatArray,
+                label: IntArray, n_sub: int, n_a: int) -> tuple[FloatArray, FloatArray]:
+    """q = B'c (B's rows in order, as scipy's transposed product) and each subsystem's c'c
+    over its states (label -1: in none; in state order, as ``np.bincount``)."""
+    q = np.zeros(n_a)
     cc = np.zeros(n_sub)
-    for p in range(label.shape[0]):
+    for p in range(offset.shape[0]):
+        c = offset[p]
+        for e in range(indptr[p], indptr[p + 1]):
+            q[indices[e]] += data[e] * c
         if label[p] >= 0:
-            cc[label[p]] += offset[p] * offset[p]
-    return cc
+            cc[label[p]] += c * c
+    return q, cc
 
 
 def collect(layout: Layout, steps: list[ClassStep], rows: IntArray, n_a: int) -> Run:
