@@ -271,15 +271,18 @@ class LDAMethod(Method):
         the result's ``lda_state`` by actuator, or from the method's memory for its own
         last result), clipped to [``rho_carry`` ρ0, ρ0]; ρ0 without one."""
         rho0 = self.settings.rho0
-        start = np.full(layout.n_sub, rho0)
         if warm is None:
-            return start
+            return np.full(layout.n_sub, rho0)
         state, last = warm.extras.get("lda_state"), self._regularisation
         if last is not None and last[0] is layout and state is self._last_state:
             start = last[1]
         elif isinstance(state, dict) and len(state.get("rho", [])) == len(layout.label):
+            start = np.full(layout.n_sub, rho0)
             start[layout.label] = np.asarray(state["rho"], dtype=np.float64)
-        return np.clip(start, CONSTANTS.rho_carry * rho0, rho0)
+        else:
+            return np.full(layout.n_sub, rho0)
+        # np.clip's result, without its wrapper (a copy: the run overwrites it)
+        return np.minimum(np.maximum(start, CONSTANTS.rho_carry * rho0), rho0)
 
     def _start_multipliers(self, problem: PrimalProblem, rows: IntArray,
                            warm: SolveResult | None) -> FloatArray:
