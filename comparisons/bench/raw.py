@@ -194,7 +194,7 @@ def measure(family: Family, ipopt_max: int, rounds: int) -> Times:
                _first_step, first, make_method("lda"), cvxpy, ipopt, direct, own)
     times = Times()
     results: list[SolveResult] = []
-    for _ in range(rounds):
+    for round_ in range(rounds):
         lda = make_method("lda")
         previous: SolveResult = lda.solve(fresh(first))
         results = []
@@ -207,8 +207,8 @@ def measure(family: Family, ipopt_max: int, rounds: int) -> Times:
                 seconds, reported, solved = own_solve(method, fresh(problem))
                 times.own[cone].append(seconds)
                 times.own_reported[cone].append(reported)
+                times.own_solved += solved and cone == "power" and round_ == rounds - 1
     times.lda_certified = sum(r.status is Status.OPTIMAL for r in results)
-    times.own_solved = sum(own_solve(own["power"], fresh(p))[2] for p in warm_steps)
     _clock_parts(times, first, warm_steps)
     cold = make_method("lda")
     previous_cold: SolveResult = cold.solve(fresh(first))
@@ -274,8 +274,9 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
               "beforehand (wall; Clarabel's reported `solve_time` in its own column), the "
               "faster of the power-cone and second-order-cone forms.", ""]
     table = ["| instances | steps | lda ms | Clarabel own ms (power / soc) | Clarabel reported "
-             "ms | own / lda | lda ms interleaved (own / lda) | clarabel-direct ms | CVXPY -> Clarabel ms | Ipopt ms | kernel "
-             "share | lda µs per actuator | max gap to reference |",
+             "ms | own / lda | lda ms interleaved (own / lda) | clarabel-direct ms | "
+             "CVXPY -> Clarabel ms | Ipopt ms | kernel share | lda µs per actuator | "
+             "max gap to reference |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     labels = [label for label, _, _ in PARTS]
     parts = ["| instances | lda µs (clocked) | " + " | ".join(f"{label} µs" for label in labels)

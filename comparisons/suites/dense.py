@@ -307,13 +307,17 @@ def _figure(frame: Any, out_dir: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import save_figure
+    from comparisons.report import log_axis, save_figure, value_ticks
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     first = frame[(frame["family"] == "dense") & (frame["k"] == 1)]
+    # one colour per method in both panels
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colour = {method: cycle[i % len(cycle)] for i, method in enumerate(METHODS)}
     for method, part in first.groupby("method"):
         part = part.sort_values("n")
-        left.plot(part["n"], 1e3 * part["serial_s"], marker="o", label=method)
+        left.plot(part["n"], 1e3 * part["serial_s"], marker="o", label=method,
+                  color=colour.get(str(method)))
     pairs = first.drop_duplicates("n").sort_values("n")
     if len(pairs):  # the coupling, scaled to lda's first point, as a reference slope
         lda = first[first["method"] == "lda"].sort_values("n")
@@ -322,7 +326,8 @@ def _figure(frame: Any, out_dir: Path) -> None:
             left.plot(pairs["n"], scale * pairs["coupled_pairs"], ls="--", color="grey",
                       label="coupled pairs (scaled)")
     left.set_xscale("log")
-    left.set_yscale("log")
+    log_axis(left, "y")
+    value_ticks(left, [float(v) for v in pairs["n"]], "x")
     left.set_xlabel("actuators in the subsystem N")
     left.set_ylabel("serial time of the first step (ms)")
     left.set_title("(a) first step against N")
@@ -330,9 +335,11 @@ def _figure(frame: Any, out_dir: Path) -> None:
     dist = first.dropna(subset=["msgs_per_actuator"]) if "msgs_per_actuator" in first else first
     for method, part in dist.groupby("method"):
         part = part.sort_values("n")
-        right.plot(part["n"], part["msgs_per_actuator"], marker="o", label=method)
+        right.plot(part["n"], part["msgs_per_actuator"], marker="o", label=method,
+                   color=colour.get(str(method)))
     right.set_xscale("log")
-    right.set_yscale("log")
+    log_axis(right, "y")
+    value_ticks(right, [float(v) for v in pairs["n"]], "x")
     right.set_xlabel("actuators in the subsystem N")
     right.set_ylabel("messages per actuator, first step")
     right.set_title("(b) messages per actuator against N")
