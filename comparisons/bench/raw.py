@@ -20,7 +20,8 @@ the scaled-N presets (n_a = 300, 3000) and the dense family
 rows relaxed as the loop does. Each timed call gets its own fresh copy of the instance
 (nothing cached from another method). Each method solves the warm steps back to back, as
 in a closed loop of its own; ``lda`` and Clarabel's own solve, the pair the ratios compare,
-alternate in ``R`` rounds (3 by default) and their medians are over all rounds' steps. The
+alternate in ``R`` rounds (5 by default) and their medians are over all rounds' steps; the
+ratio is the median over rounds of each round's ratio of medians (:func:`paired_ratio`). The
 ``lda`` step is also timed interleaved, right after the CVXPY and Ipopt solves of the same
 step (caches evicted by them): its own column and ratio. Medians over the warm steps;
 ratios are of medians.
@@ -39,6 +40,7 @@ to the ``.json`` beside it.
 from __future__ import annotations
 
 import argparse
+import gc
 import statistics
 import time
 from collections.abc import Callable
@@ -192,6 +194,7 @@ def measure(family: Family, ipopt_max: int, rounds: int) -> Times:
     first, warm_steps = family.problems[0], family.problems[1:]
     WARMUP.run(f"{family.label}: first step of every method (builds, compiles)",
                _first_step, first, make_method("lda"), cvxpy, ipopt, direct, own)
+    gc.collect()  # the warm-up's garbage (model compilation) is not any timed call's
     times = Times()
     results: list[SolveResult] = []
     for round_ in range(rounds):
@@ -247,6 +250,19 @@ def _clock_parts(times: Times, first: PrimalProblem, warm_steps: list[PrimalProb
             times.parts[label].append(clock.seconds)
 
 
+def paired_ratio(own: list[float], lda: list[float], rounds: int) -> float:
+    """The median over rounds of (median own time / median lda time) within the round.
+
+    A round's two blocks run one after the other, so a change in the machine's speed
+    between rounds (other tenants, caches, frequency) cancels in its ratio; the median
+    over rounds then discards a round that a burst of load hit in one block only.
+    """
+    size = len(lda) // rounds
+    return statistics.median(
+        statistics.median(own[r * size:(r + 1) * size])
+        / statistics.median(lda[r * size:(r + 1) * size]) for r in range(rounds))
+
+
 def _first_step(problem: PrimalProblem, *methods: Any) -> None:
     for method in methods:
         if isinstance(method, dict):
@@ -267,7 +283,8 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
               "", f"numpy {np.__version__}; {'quick' if args.quick else 'full'} run, one "
               f"run. Medians over warm steps (k >= 2) of closed loops, seed 0; each method "
               "solves them back to back (lda and Clarabel's own solve alternating in "
-              f"{args.rounds} rounds, medians over all rounds' steps; the others once); "
+              f"{args.rounds} rounds, medians over all rounds' steps, own / lda the median "
+              "of the rounds' ratios; the others once); "
               "every timed call on its own fresh copy of the instance. lda, clarabel-direct, "
               "CVXPY -> Clarabel and Ipopt: the whole `solve()` (pre-check and certificate "
               "included). Clarabel own: `DefaultSolver.solve()` on matrices built and loaded "
@@ -292,7 +309,7 @@ def report(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
         best = min(own_power, own_soc)
         best_cone = "power" if own_power <= own_soc else "soc"
         lda_ms = _ms(t.lda)
-        ratio = best / lda_ms
+        ratio = paired_ratio(t.own[best_cone], t.lda, args.rounds)
         share = statistics.median(k / w for k, w in zip(t.parts["kernel"], t.clocked,
                                                         strict=True))
         rest = [w - sum(t.parts[label][i] for label in labels)
@@ -351,7 +368,7 @@ def main(argv: list[str] | None = None) -> str:
                         help="shorter loops, n_a up to 300, dense N up to 100")
     parser.add_argument("--ipopt-max", type=int, default=3000,
                         help="largest n_a at which Ipopt is also timed")
-    parser.add_argument("--rounds", type=int, default=3,
+    parser.add_argument("--rounds", type=int, default=5,
                         help="alternating rounds of lda and Clarabel's own solve")
     parser.add_argument("--out", help="another Markdown path (default: results/bench_raw"
                         "[.quick].md)")
