@@ -19,8 +19,10 @@ from wsancvx.problem.result import SolveResult, Status
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.simulation.noise_free import problem_sequence
 from wsancvx.solvers import make_method
+from wsancvx.solvers.lda.settings import CONSTANTS, as_record
 
 CERTIFIED = 1e-9  # the stopping rule's gap and violation (the shared certificate's too)
+CONST = as_record(CONSTANTS)[0]  # the constants as the kernel receives them
 
 
 def _dense(n: int) -> PrimalProblem:
@@ -118,21 +120,90 @@ def test_unbound_row_qp_matches_the_full_system_rule_and_its_kkt(seed):
     J, X, reg, g, lb = _random_qp(seed, m, f)
     Q = J @ X + np.diag(reg)
     max_iter = 2 * m + 3
-    d = kernel._nnqp(Q, g, lb, max_iter, 1e-13, *_qp_work(m)).copy()
-    np.testing.assert_allclose(d, _reference_nnqp(Q, g, lb, max_iter, 1e-13), rtol=1e-9,
-                               atol=1e-12)
+    d, iterations = kernel._nnqp(Q, g, lb, max_iter, CONST, *_qp_work(m))
+    d = d.copy()
+    # settled within the block iterations: the rule the head ran before, unchanged
+    assert iterations <= CONSTANTS.qp_block_iter
+    np.testing.assert_allclose(d, _reference_nnqp(Q, g, lb, max_iter, CONSTANTS.qp_tol),
+                               rtol=1e-9, atol=1e-12)
     # the columns filled on demand from the factors give the same d
     held = np.zeros(m, dtype=bool)
-    lazy = kernel._nnqp_columns(np.full((m, m), np.nan), held, J, X, reg, g, lb, max_iter,
-                                1e-13, *_qp_work(m))
+    lazy, _ = kernel._nnqp_columns(np.full((m, m), np.nan), held, J, X, reg, g, lb,
+                                   max_iter, CONST, *_qp_work(m))
     np.testing.assert_allclose(lazy, d, rtol=1e-12, atol=1e-14)
-    # Karush–Kuhn–Tucker: feasible, stationary where free, no release where bound
-    reduced_grad = g - (J @ X + np.diag(reg)) @ d
-    tol = 1e-8 * max(1.0, float(np.max(np.abs(g))))
+    _assert_kkt(J @ X + np.diag(reg), g, lb, d)
+
+
+def _assert_kkt(Q: np.ndarray, g: np.ndarray, lb: np.ndarray, d: np.ndarray) -> None:
+    """Karush–Kuhn–Tucker of max g'd - ½ d'Qd, d >= lb: feasible, stationary where free,
+    no positive reduced gradient where bound (to the scale of g and of Q d)."""
+    reduced_grad = g - Q @ d
+    tol = 1e-8 * max(1.0, float(np.max(np.abs(g))), float(np.max(np.abs(Q @ d))))
     assert np.all(d >= lb)
-    free = d > lb + 1e-12
+    free = d > lb + 1e-12 * np.maximum(1.0, np.abs(lb))
     assert np.all(np.abs(reduced_grad[free]) <= tol)
     assert np.all(reduced_grad[~free] <= tol)
+
+
+# The head's QP at a bad step of the dense family (N = 150, first step), cut down to the
+# four rows on which the block rule cycles: the other rows are fixed at their optimum and
+# folded into g. Badly scaled as the head's QPs are there (Q ~ 1e-10, lb ~ -1e7).
+CYCLE_Q = np.array([
+    [7.2607223981728346e-10, 3.3363511260454311e-10, 7.4283076602338114e-10,
+     6.4289097829808485e-10],
+    [3.3363511260454321e-10, 3.8126118420285725e-10, 3.4071796160080614e-10,
+     3.0533967822692453e-10],
+    [7.4283076602338103e-10, 3.4071796160080604e-10, 7.6003475752866125e-10,
+     6.5733847419371237e-10],
+    [6.4289097829808464e-10, 3.0533967822692447e-10, 6.5733847419371237e-10,
+     5.7216895754317186e-10]])
+CYCLE_G = np.array([0.02352412771321769, 0.01890165529051374, 0.02411912489940013,
+                    0.02103723826144111])
+CYCLE_LB = np.array([0.0, -10625827.441530362, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2, 3], [3, 2, 1, 0], [1, 3, 0, 2]])
+def test_qp_terminates_where_the_block_rule_cycles(order):
+    Q, g, lb = CYCLE_Q[np.ix_(order, order)], CYCLE_G[order], CYCLE_LB[order]
+    m = len(g)
+    max_iter = 2 * m + 3
+    # the block rule alone does not settle in 200 iterations (it cycles) ...
+    block_only = as_record(CONSTANTS._replace(qp_block_iter=200))[0]
+    _, iterations = kernel._nnqp(Q, g, lb, max_iter, block_only, *_qp_work(m))
+    assert iterations > 200
+    # ... while the single steps after the first block iterations solve the QP, far
+    # within the cap
+    d, iterations = kernel._nnqp(Q, g, lb, max_iter, CONST, *_qp_work(m))
+    assert iterations <= CONSTANTS.qp_block_iter + m + 1
+    _assert_kkt(Q, g, lb, d.copy())
+    # the same through the columns filled from factors (Q = J X, no regularisation)
+    J = np.linalg.cholesky(Q)
+    lazy, lazy_iterations = kernel._nnqp_columns(
+        np.full((m, m), np.nan), np.zeros(m, dtype=bool), J, J.T.copy(), np.zeros(m), g,
+        lb, max_iter, CONST, *_qp_work(m))
+    assert lazy_iterations <= CONSTANTS.qp_block_iter + m + 1
+    _assert_kkt(Q, g, lb, lazy.copy())
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_qp_single_steps_reach_kkt_on_ill_conditioned_qps(seed):
+    """Without block iterations (the single steps from the start) on badly scaled QPs with
+    most rows at the bound 0 and a few far below it: Karush–Kuhn–Tucker, within the cap."""
+    rng = np.random.default_rng(seed)
+    m, f = 40, 40
+    J = np.abs(rng.normal(size=(m, f)))
+    A = rng.normal(size=(f, f))
+    scale = 10.0 ** rng.uniform(-2, 0, m)
+    Q = 1e-10 * scale[:, None] * (J @ np.linalg.solve(A @ A.T + f * np.eye(f), J.T)
+                                  + np.diag(rng.uniform(1e-6, 1e-4, m))) * scale[None, :]
+    Q = (Q + Q.T) / 2
+    g = 1e-2 * rng.normal(size=m)
+    lb = -np.where(rng.random(m) < 0.15, 10.0 ** rng.uniform(4, 8, m), 0.0)
+    max_iter = 2 * m + 3
+    single = as_record(CONSTANTS._replace(qp_block_iter=0))[0]
+    d, iterations = kernel._nnqp(Q, g, lb, max_iter, single, *_qp_work(m))
+    assert iterations < max_iter
+    _assert_kkt(Q, g, lb, d.copy())
 
 
 def test_head_clock_times_the_dual_steps_only_when_asked():

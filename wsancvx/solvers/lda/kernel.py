@@ -395,23 +395,26 @@ def _solve(A: FloatArray, X: FloatArray) -> FloatArray:
 
 @njit(cache=True)
 def _qp_work_size(m: int) -> int:
-    """Floats of :func:`_nnqp`'s work space for m components: d, the reduced matrix and
-    its right-hand side."""
-    return m * m + 2 * m
+    """Floats of :func:`_nnqp`'s work space for m components: d, the reduced matrix, its
+    right-hand side and the feasible iterate of the single steps."""
+    return m * m + 3 * m
 
 
 @njit(cache=True)
-def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, qp_tol: float,
-          work: FloatArray, bound: NDArray[np.bool_], index: IntArray) -> FloatArray:
+def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, const: Record,
+          work: FloatArray, bound: NDArray[np.bool_], index: IntArray
+          ) -> tuple[FloatArray, int]:
     """max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite), by active sets.
 
     Started from the components that sit on their bound with a non-positive gradient (rows
     at λ = 0 that are slack): solve on the free set, bind every component that falls below
     its bound, release every bound one whose reduced gradient is positive. It usually settles
-    in one or two solves; ``max_iter`` keeps a cycle finite. (:func:`_nnqp_columns` with Q
-    given whole; ``work``, ``bound`` and ``index`` are its work space, d a view of ``work``.)
+    in one or two solves; where that block rule cycles (dense subsystems), a safeguard with
+    single flips takes over after ``const.qp_block_iter`` iterations, and ``max_iter`` caps
+    the rest. (:func:`_nnqp_columns` with Q given whole; ``work``, ``bound`` and ``index``
+    are its work space.) Returns d, a view of ``work``, and the number of iterations.
     """
-    return _nnqp_columns(Q, bound[:0], Q[:, :0], Q[:0, :], g[:0], g, lb, max_iter, qp_tol,
+    return _nnqp_columns(Q, bound[:0], Q[:, :0], Q[:0, :], g[:0], g, lb, max_iter, const,
                          work, bound, index)
 
 
@@ -738,8 +741,7 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     for r in range(m):
         regularised[r, r] += reg[r]
         lb[r] = -lam[r]
-    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const.qp_tol, work[o:], bound,
-              idx_work[k:])
+    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const, work[o:], bound, idx_work[k:])[0]
     warm[:] = d
     return d, _dot(d, _matvec(M, d, Md))
 
@@ -818,10 +820,28 @@ def _hold_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
 
 
 @njit(cache=True)
+def _step_to_bound(z: FloatArray, lb: FloatArray, U: IntArray, x: FloatArray,
+                   bound: NDArray[np.bool_], tiny: float) -> None:
+    """Move the feasible x towards the solve z on the unbound rows U as far as x stays
+    feasible, and bind the components that stop it (the step back of an active-set method
+    whose iterates stay feasible; at least one binds)."""
+    alpha, stop = 1.0, -1
+    for i in U:
+        if z[i] < lb[i] - tiny:
+            ratio = (x[i] - lb[i]) / (x[i] - z[i])
+            if stop < 0 or ratio < alpha:
+                alpha, stop = ratio, i
+    for i in U:
+        x[i] = max(x[i] + alpha * (z[i] - x[i]), lb[i])
+        if i == stop or x[i] <= lb[i]:
+            x[i], bound[i] = lb[i], True
+
+
+@njit(cache=True)
 def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
                   reg: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int,
-                  qp_tol: float, work: FloatArray, bound: NDArray[np.bool_], index: IntArray
-                  ) -> FloatArray:
+                  const: Record, work: FloatArray, bound: NDArray[np.bool_], index: IntArray
+                  ) -> tuple[FloatArray, int]:
     """max g'd - ½ d'(Q + diag(reg))d subject to d >= lb, by :func:`_nnqp`'s active sets.
 
     Each iteration solves only on the unbound rows U (the bound ones are identity rows of
@@ -829,22 +849,35 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
     columns of U and of the bound rows with lb != 0 (the support of d); a column not
     ``held`` is filled from the factors first (:func:`_hold_columns`). ``held`` empty: Q
     is given whole, and ``reg`` (then empty too) is not added. ``work`` (at least
-    :func:`_qp_work_size` floats), ``bound`` (m) and ``index`` (2 m) are work space; d is
-    returned as a view of ``work``.
+    :func:`_qp_work_size` floats), ``bound`` (m) and ``index`` (2 m) are work space.
+    Returns d, a view of ``work``, and the number of iterations (solves).
+
+    The block rule (bind every component below its bound if any, else release every bound
+    one with a positive reduced gradient) settles in a few iterations on most QPs but can
+    cycle. After ``const.qp_block_iter`` of them the QP goes on by single steps of the
+    primal active-set method (Lawson and Hanson's rule for non-negative least squares):
+    a feasible iterate x moves towards each solve as far as it stays feasible, binding
+    the components that stop it (:func:`_step_to_bound`), and, once the solve is
+    feasible, only the bound component with the largest positive reduced gradient is
+    released. The objective falls at every release, so no active set comes back and the
+    QP (strictly convex) terminates; ``max_iter`` more iterations remain the last net
+    against rounding.
     """
     m = g.shape[0]
     d = work[:m]
     d[:] = lb
     if m == 0:
-        return d
+        return d, 0
     g_max = 1.0
     for i in range(m):
         bound[i] = lb[i] >= 0 and g[i] <= 0
         g_max = max(g_max, abs(g[i]))
-    tiny = qp_tol * g_max
+    tiny = const.qp_tol * g_max
     unbound, support = index[:m], index[m:2 * m]
     whole = held.shape[0] == 0
-    for _ in range(max_iter):
+    x = work[2 * m + m * m:3 * m + m * m]  # the single steps' feasible iterate
+    iterations = 0
+    for iterations in range(1, const.qp_block_iter + max_iter + 1):
         a, n = 0, 0
         for i in range(m):
             if not bound[i]:
@@ -871,27 +904,42 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
                 Qt[p, p] = Q[i, i] + reg[i]
         _solve(Qt, rhs)
         d[:] = lb
-        below = False
+        below = 0
         for p in range(a):
             i = U[p]
             d[i] = rhs[p, 0]
             if d[i] < lb[i] - tiny:
-                bound[i] = below = True
+                below += 1
+        guarded = iterations > const.qp_block_iter
+        if guarded and (not below or iterations == const.qp_block_iter + 1):
+            for i in range(m):  # the feasible iterate: the solve, or where the steps start
+                x[i] = max(d[i], lb[i])
         if below:
+            if guarded:
+                _step_to_bound(d, lb, U, x, bound, tiny)
+            else:
+                for i in U:
+                    if d[i] < lb[i] - tiny:
+                        bound[i] = True
             continue
-        released = False
+        largest, entering = tiny, -1  # the largest positive reduced gradient
         for i in range(m):
             if bound[i]:
                 total = 0.0
                 for c in S:
                     total += (Q[i, c] + reg[i] if c == i and not whole else Q[i, c]) * d[c]
                 if g[i] - total > tiny:
-                    bound[i], released = False, True
-        if not released:
+                    bound[i] = guarded  # the block rule releases all, the single steps one
+                    if g[i] - total > largest:
+                        largest, entering = g[i] - total, i
+        if entering < 0:
             break
+        bound[entering] = False
+    if iterations > const.qp_block_iter:
+        d[:] = x
     for i in range(m):
         d[i] = np.maximum(d[i], lb[i])
-    return d
+    return d, iterations
 
 
 @njit(cache=True)
@@ -927,9 +975,9 @@ def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: Floa
                 offset[r] += Jf[r, a] * Z[a, m]
     rhs_d = _newton_rhs(terms, g, free, offset, const, np.empty(m))
     M, held = np.empty((m, m)), np.zeros(m, dtype=np.bool_)
-    d = _nnqp_columns(M, held, Jf, X, reg, rhs_d, -lam, 2 * m + 3, const.qp_tol,
+    d = _nnqp_columns(M, held, Jf, X, reg, rhs_d, -lam, 2 * m + 3, const,
                       np.empty(_qp_work_size(m)), np.empty(m, dtype=np.bool_),
-                      np.empty(2 * m, dtype=np.int64))
+                      np.empty(2 * m, dtype=np.int64))[0]
     dMd = 0.0  # d'Md over d's support, whose columns the QP's last iteration held
     for r in range(m):
         total = 0.0
@@ -1034,7 +1082,7 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
     ridge = const.entering_ridge * max(0.0, diag_max) + const.tiny
     for r in range(m):
         Q[r, r] += ridge if ok[r] else 1.0
-    fit = _nnqp(Q, gq, zero, 2 * m + 3, const.qp_tol, work[o:], bound, index)
+    fit = _nnqp(Q, gq, zero, 2 * m + 3, const, work[o:], bound, index)[0]
     for r in range(m):
         est[r] = fit[r] if ok[r] else 0.0
     return est, ok

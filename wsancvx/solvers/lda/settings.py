@@ -94,6 +94,12 @@ class Constants(NamedTuple):
     max_extension: float = 1e8
     #: Relative tolerance of the active-set QP's bound and release tests.
     qp_tol: float = 1e-13
+    #: The head's active-set QP runs its block rule (bind every component below its bound,
+    #: else release every bound one with a positive reduced gradient) for its first
+    #: ``qp_block_iter`` iterations, where it usually settles; the block rule can cycle, so
+    #: after them it goes on by the single steps of the primal active-set method (one
+    #: release at a time from a feasible iterate), which terminate.
+    qp_block_iter: int = 10
     #: Ridge (relative to the largest diagonal entry) of the entering-row least squares.
     entering_ridge: float = 1e-12
     #: Floor of divisors that are positive in exact arithmetic (a row's curvature, an output).
