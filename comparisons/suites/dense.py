@@ -301,13 +301,26 @@ def finish(rows: list[Row], quick: bool, out_dir: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _log_panel(ax: Any, sizes: list[float], ylabel: str, title: str) -> None:
+    """A panel against N: log axes, ticks at the sizes run, labels and legend."""
+    from comparisons.report import log_axis, value_ticks
+
+    ax.set_xscale("log")
+    log_axis(ax, "y")
+    value_ticks(ax, sizes, "x")
+    ax.set_xlabel("actuators in the subsystem N")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+
+
 def _figure(frame: Any, out_dir: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from comparisons.report import log_axis, save_figure, value_ticks
+    from comparisons.report import save_figure
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     first = frame[(frame["family"] == "dense") & (frame["k"] == 1)]
@@ -325,24 +338,14 @@ def _figure(frame: Any, out_dir: Path) -> None:
             scale = 1e3 * lda["serial_s"].iloc[0] / pairs["coupled_pairs"].iloc[0]
             left.plot(pairs["n"], scale * pairs["coupled_pairs"], ls="--", color="grey",
                       label="coupled pairs (scaled)")
-    left.set_xscale("log")
-    log_axis(left, "y")
-    value_ticks(left, [float(v) for v in pairs["n"]], "x")
-    left.set_xlabel("actuators in the subsystem N")
-    left.set_ylabel("serial time of the first step (ms)")
-    left.set_title("(a) first step against N")
-    left.legend(fontsize=7)
+    sizes = [float(v) for v in pairs["n"]]
+    _log_panel(left, sizes, "serial time of the first step (ms)", "(a) first step against N")
     dist = first.dropna(subset=["msgs_per_actuator"]) if "msgs_per_actuator" in first else first
     for method, part in dist.groupby("method"):
         part = part.sort_values("n")
         right.plot(part["n"], part["msgs_per_actuator"], marker="o", label=method,
                    color=colour.get(str(method)))
-    right.set_xscale("log")
-    log_axis(right, "y")
-    value_ticks(right, [float(v) for v in pairs["n"]], "x")
-    right.set_xlabel("actuators in the subsystem N")
-    right.set_ylabel("messages per actuator, first step")
-    right.set_title("(b) messages per actuator against N")
-    right.legend(fontsize=7)
+    _log_panel(right, sizes, "messages per actuator, first step",
+               "(b) messages per actuator against N")
     fig.tight_layout()
     save_figure(fig, out_dir, "dense")

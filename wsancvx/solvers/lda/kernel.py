@@ -670,6 +670,23 @@ def _head_flag_size(m: int, k: int) -> int:
 
 
 @njit(cache=True)
+def _free_system(P: FloatArray, curv: FloatArray, jac: FloatArray, grad: FloatArray,
+                 idx: IntArray, H: FloatArray, X: FloatArray) -> None:
+    """X = H_FF⁻¹ [J_F' | ∇_F L] for the free outputs F = ``idx``, in place: H (f × f) is
+    filled with H_FF = 2 P_FF plus the delay curvature on the diagonal and factorised, X
+    (f × (m + 1)) filled with the right-hand sides and solved (:func:`_solve`)."""
+    f, m = idx.shape[0], jac.shape[0]
+    for a in range(f):
+        for b in range(f):
+            H[a, b] = 2.0 * P[idx[a], idx[b]]
+        H[a, a] = curv[idx[a]]
+        for r in range(m):
+            X[a, r] = jac[r, idx[a]]
+        X[a, m] = grad[idx[a]]
+    _solve(H, X)
+
+
+@njit(cache=True)
 def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
            grad: FloatArray, g: FloatArray, lam: FloatArray, free: NDArray[np.bool_],
            reg: FloatArray, s: Record, const: Record, nb_ptr: IntArray, nb_idx: IntArray,
@@ -720,14 +737,7 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     if f:
         H = work[o:o + f * f].reshape((f, f))
         X = work[o + k * k:o + k * k + f * (m + 1)].reshape((f, m + 1))
-        for a in range(f):
-            for b in range(f):
-                H[a, b] = 2.0 * P[idx[a], idx[b]]
-            H[a, a] = curv[idx[a]]
-            for r in range(m):
-                X[a, r] = jac[r, idx[a]]
-            X[a, m] = grad[idx[a]]
-        _solve(H, X)
+        _free_system(P, curv, jac, grad, idx, H, X)
         for r in range(m):
             for a in range(f):
                 for c in range(m + 1):
@@ -956,16 +966,8 @@ def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: Floa
     Jf, X = np.zeros((m, f)), np.zeros((f, m))
     offset = np.zeros(m)
     if f:
-        H = np.empty((f, f))
-        rhs = np.empty((f, m + 1))
-        for a in range(f):
-            for b in range(f):
-                H[a, b] = 2.0 * P[idx[a], idx[b]]
-            H[a, a] = curv[idx[a]]
-            for r in range(m):
-                rhs[a, r] = jac[r, idx[a]]
-            rhs[a, m] = grad[idx[a]]
-        Z = _solve(H, rhs)
+        Z = np.empty((f, m + 1))
+        _free_system(P, curv, jac, grad, idx, np.empty((f, f)), Z)
         for a in range(f):
             for r in range(m):
                 X[a, r] = Z[a, r]
