@@ -14,7 +14,11 @@ def test_suite_is_registered_and_plans_every_method_and_size():
     assert {a["n"] for a in full if a["family"] == "dense"} == {40, 100, 200, 500}
     assert {a["method"] for a in full} == set(dense.METHODS)
     quick = dense.plan(quick=True)
-    assert {a["n"] for a in quick if a["family"] == "dense"} == {40, 100}
+    assert {a["n"] for a in quick if a["family"] == "dense"} == {40, 100, 200, 500}
+    # quick mode runs the large sizes for lda's first step only, without network time
+    large = [a for a in quick if a["n"] in dense.QUICK_LDA_SIZES]
+    assert {a["method"] for a in large} == {"lda"} and {a["steps"] for a in large} == {1}
+    assert all(a["network_time"] is False for a in large)
     loops = {(a["n"], a["method"]): a["steps"] for a in full}
     assert loops[(40, "lda")] == 50 and loops[(500, "lda")] == 10
     assert loops[(500, "admm")] == 1 and (500, "clarabel") not in loops

@@ -4,7 +4,8 @@
 (:func:`~wsancvx.solvers.lda.kernel._nnqp_columns`, also behind ``dense``'s ``_nnqp``)
 solves only on its unbound rows. The terms it skips are exact zeros, so ``reduced`` must
 reproduce ``dense`` to the last bit: same outputs, multipliers, iterations and ledger, on
-dense and sparse instances, on lossless and lossy links.
+dense and sparse instances, on lossless and lossy links, below ``kernel._LAPACK_FROM`` rows
+(from there on ``dense`` calls LAPACK and BLAS: the same run to rounding).
 """
 
 from __future__ import annotations
@@ -46,13 +47,31 @@ def _assert_identical(reduced: SolveResult, dense: SolveResult) -> None:
     assert reduced.extras["ledger"] == dense.extras["ledger"]
 
 
-@pytest.mark.parametrize(("n", "loss"), [(40, 0.0), (100, 0.0), (40, 0.2)])
+@pytest.mark.parametrize(("n", "loss"), [(40, 0.0), (40, 0.2)])
 def test_reduced_is_the_dense_head_on_dense_subsystems(n, loss):
     problem = _dense(n)
     dense = make_method("lda", head_solver="dense", loss=loss, seed=3).solve(problem)
     reduced = make_method("lda", head_solver="reduced", loss=loss, seed=3).solve(problem)
     assert dense.extras["subsystems"] == 1  # one connected subsystem: the head does it all
     _assert_identical(reduced, dense)
+
+
+def test_reduced_reaches_the_dense_heads_optimum_above_the_lapack_threshold():
+    """From ``kernel._LAPACK_FROM`` rows on, ``dense`` factorises by LAPACK's Cholesky and
+    multiplies by BLAS, ``reduced`` fills its columns by loops: the same run, to rounding."""
+    n = 100
+    assert n >= kernel._LAPACK_FROM
+    problem = _dense(n)
+    dense = make_method("lda", head_solver="dense").solve(problem)
+    reduced = make_method("lda", head_solver="reduced").solve(problem)
+    for result in (reduced, dense):
+        assert result.status is Status.OPTIMAL, result.message
+        assert result.certificate is not None and result.certificate.gap_bound <= 10 * CERTIFIED
+    assert reduced.iterations == dense.iterations
+    assert reduced.objective is not None and dense.objective is not None
+    assert abs(reduced.objective - dense.objective) <= 1e-9 * abs(dense.objective)
+    np.testing.assert_allclose(np.asarray(reduced.u), np.asarray(dense.u), rtol=1e-7,
+                               atol=1e-9)
 
 
 @pytest.mark.parametrize("loss", [0.0, 0.3])
@@ -108,10 +127,12 @@ def _random_qp(seed: int, m: int, f: int) -> tuple[np.ndarray, ...]:
     return J, X, reg, g, lb
 
 
-def _qp_work(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The QP's work space for m rows (floats, bound flags, indices)."""
+def _qp_work(m: int, hint: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The QP's work space for m rows (floats, bound flags, indices) and its start hint
+    (none: empty)."""
     return (np.empty(kernel._qp_work_size(m)), np.empty(m, dtype=bool),
-            np.empty(2 * m, dtype=np.int64))
+            np.empty(2 * m, dtype=np.int64), np.empty(0) if hint is None else hint)
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -4,7 +4,8 @@ Families:
 
 ``dense``
     ``preset("paper", roi=60, r_x=8, n_a=N, n_p=N, n_s=3N)``: one connected subsystem of
-    N = 40, 100, 200, 500 actuators (quick: 40, 100), seed 0.
+    N = 40, 100, 200, 500 actuators (quick: 40, 100, and lda's first step alone at 200 and
+    500), seed 0.
 ``sparse``
     the paper preset (Table I, 30 actuators in 16 subsystems of at most 4), seed 0, the
     family where LDA's subsystems are small.
@@ -68,6 +69,12 @@ def sizes(quick: bool) -> list[int]:
     return [40, 100] if quick else [40, 100, 200, 500]
 
 
+#: Quick mode also runs ``lda``'s first step alone at these sizes (no network time, whose
+#: radio simulation takes minutes there), so that the report's log-log slope of its per-step
+#: time spans N = 40 … 500 in both modes.
+QUICK_LDA_SIZES = (200, 500)
+
+
 def loop_steps(n: int, quick: bool) -> int:
     """Steps of the loop at size n."""
     if n <= 100:
@@ -87,6 +94,9 @@ def plan(quick: bool) -> list[dict[str, Any]]:
             first_only = label == "lda-paper" or (label == "admm" and n > 100)
             steps = 1 if first_only else loop_steps(n, quick)
             out.append({"family": family, "n": n, "seed": 0, "method": label, "steps": steps})
+    if quick:
+        out += [{"family": "dense", "n": n, "seed": 0, "method": "lda", "steps": 1,
+                 "network_time": False} for n in QUICK_LDA_SIZES]
     return out
 
 
@@ -133,8 +143,10 @@ def _ledger_columns(extras: dict[str, Any], neighbours: Any) -> dict[str, Any]:
             "busiest_received_floats": float(np.max(received, initial=0.0))}
 
 
-def run_cell(family: str, n: int, seed: int, method: str, steps: int) -> list[Row]:
-    """The loop's steps (one row per step), network time at :data:`NETWORK_STEPS`."""
+def run_cell(family: str, n: int, seed: int, method: str, steps: int,
+             network_time: bool = True) -> list[Row]:
+    """The loop's steps (one row per step), network time at :data:`NETWORK_STEPS` (unless
+    ``network_time`` is false)."""
     from wsancvx.network import NetworkConfig, build_network
     from wsancvx.problem.construction import relax_infeasible_rows
     from wsancvx.simulation.network_time import NetworkTimer
@@ -168,7 +180,7 @@ def run_cell(family: str, n: int, seed: int, method: str, steps: int) -> list[Ro
             "multi_rows": int(np.count_nonzero(np.diff(problem.delay_csr[0]) > 1)),
             **_ledger_columns(result.extras, neighbours)}
         row["network_s"] = float("nan")
-        if k in NETWORK_STEPS and name != "admm":
+        if network_time and k in NETWORK_STEPS and name != "admm":
             if timer is None:
                 network = build_network(scenario, NetworkConfig())
                 timer = NetworkTimer(scenario, network, seed=seed, inner_sample=INNER_SAMPLE)
@@ -216,6 +228,8 @@ def lda_vs_admm(frame: Any) -> Any:
 
     records = []
     for (family, n), part in frame.groupby(["family", "n"], sort=True):
+        if not {"lda", "admm"} <= set(part["method"]):
+            continue  # sizes run for lda's slope only
         record: dict[str, Any] = {"family": family, "N": n}
         times = {}
         for method, label in (("lda", "lda"), ("admm", "admm")):

@@ -53,9 +53,11 @@ so a control step has no per-class scatter or gather in Python. Ledger counters 
 incremented where the messages are sent and delivered, per actuator (inner then outer
 phase, the ledger's four counters each). Small dense solves and products are written out as
 loops: from compiled code a LAPACK or BLAS call costs ~0.4 µs, more than the arithmetic of a
-subsystem's system. Every numerical setting and constant arrives as a typed record
-(:mod:`wsancvx.solvers.lda.settings`); the numba functions are all in this file, so the
-on-disk compile cache, which Numba keys on this file, cannot go stale.
+subsystem's system. From order :data:`_LAPACK_FROM` on (dense subsystems) they call LAPACK
+and BLAS, and the head's QP starts from its last support (see ``docs/lda.md``). Every
+numerical setting and constant arrives as a typed record (:mod:`wsancvx.solvers.lda.settings`);
+the numba functions are all in this file, so the on-disk compile cache, which Numba keys on
+this file, cannot go stale.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ import time
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 from numba import carray, njit, objmode, types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -93,6 +96,13 @@ _UNIT = 1.0 / 9007199254740992.0  # 2^-53: the top 53 bits of a draw as a float 
 #: and how many steps: accumulated only under ``Settings.time_head`` (a measurement for
 #: ``comparisons.bench.lda_dense``; each timed step leaves compiled code twice, ~µs).
 HEAD_CLOCK = np.zeros(2)
+
+#: From this order on the head's dense linear algebra calls LAPACK and BLAS (``np.linalg.solve``,
+#: ``np.dot``): their blocked kernels run some 20 times faster than the written-out loops on
+#: the systems of a dense subsystem, whose order is its actuators or rows, while below it a
+#: call's overhead is most of the work. Subsystems of the sparse families (at most a few
+#: dozen actuators) stay below it, and their results to the last bit with it.
+_LAPACK_FROM = 48
 
 
 def _clock_head(start: float) -> None:
@@ -207,10 +217,16 @@ def _neighbours(P: FloatArray, ptr_work: IntArray, idx_work: IntArray
 
 @njit(cache=True)
 def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray, lossy: bool,
-                   nb_ptr: IntArray, nb_idx: IntArray, pu: FloatArray) -> None:
+                   nb_ptr: IntArray, nb_idx: IntArray, pu: FloatArray,
+                   dense_P: FloatArray) -> None:
     """(P u)_j as actuator j computes it, from its neighbours' outputs (its views of them
-    on lossy links) into ``pu``: the other entries of its row of P are 0."""
+    on lossy links) into ``pu``: the other entries of its row of P are 0. ``dense_P``: P
+    as a contiguous copy on a lossless large subsystem (k >= :data:`_LAPACK_FROM`), whose
+    products are one BLAS call (its zeros add nothing); else empty."""
     k = u.shape[0]
+    if dense_P.shape[0] == k:
+        pu[:] = np.dot(dense_P, u)
+        return
     for j in range(k):
         total = P[j, j] * u[j]
         for e in range(nb_ptr[j], nb_ptr[j + 1]):
@@ -249,20 +265,17 @@ def _exchange(u: FloatArray, views: FloatArray, loss: float, stream: NDArray[np.
 def _inner(P: FloatArray, D: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray,
            C: FloatArray, lam: FloatArray, u: FloatArray, views: FloatArray, s: Record,
            loss: float, stream: NDArray[np.uint64], nb_ptr: IntArray, nb_idx: IntArray,
-           cnt: IntArray, pu: FloatArray, scratch: FloatArray) -> int:
+           cnt: IntArray, pu: FloatArray, scratch: FloatArray, dense_P: FloatArray) -> int:
     """The inner layer: rounds of exact local minimisation until no output moves and (on
     lossy links) every view is current; u and views in place (``pu`` (k) and ``scratch``
-    (2 k): work space). Returns the rounds."""
-    k, m = u.shape[0], lam.shape[0]
+    (2 k): work space; ``dense_P``: see :func:`_peer_products`). Returns the rounds."""
+    k = u.shape[0]
     lossy = loss > 0.0
     mu, new = scratch[:k], scratch[k:2 * k]
-    for j in range(k):
-        mu[j] = 0.0
-        for r in range(m):
-            mu[j] += lam[r] * C[r, j]
+    _row_weighted(C, lam, mu)
     rounds = 0
     for _ in range(s.max_inner):
-        _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu)
+        _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu, dense_P)
         change, scale = 0.0, 1.0
         for j in range(k):
             beta = 2.0 * (q[j] + pu[j]) - 2.0 * D[j] * u[j]
@@ -294,24 +307,31 @@ def _relative_gap(J: float, R: float) -> float:
 def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: FloatArray,
               C: FloatArray, lam: FloatArray, u: FloatArray, pu: FloatArray,
               in_row: NDArray[np.bool_], terms: FloatArray, grad: FloatArray,
-              curv: FloatArray, status: FloatArray, g: FloatArray, const: Record
-              ) -> tuple[float, float, float]:
+              curv: FloatArray, status: FloatArray, g: FloatArray, const: Record,
+              scratch: FloatArray) -> tuple[float, float, float]:
     """The members' bundles (into the arrays) and the head's dual bound R, gap, violation.
 
-    ``pu`` is (P u)_j as each member computes it (from its views on lossy links).
+    ``pu`` is (P u)_j as each member computes it (from its views on lossy links);
+    ``scratch`` (3 k) is work space.
     """
     k, m = u.shape[0], lam.shape[0]
+    inv2, mu, lam_terms = scratch[:k], scratch[k:2 * k], scratch[2 * k:3 * k]
+    for j in range(k):
+        us = u[j] if in_row[j] else 1.0
+        inv2[j] = 1.0 / (us * us)
+        mu[j], lam_terms[j] = 0.0, 0.0
+    for r in range(m):  # by rows, each sum in the order of the rows (see _row_weighted)
+        for j in range(k):
+            terms[r, j] = C[r, j] * inv2[j]
+        if lam[r] != 0.0:
+            for j in range(k):
+                mu[j] += lam[r] * C[r, j]
+                lam_terms[j] += lam[r] * terms[r, j]
     J, R = cc, cc
     for j in range(k):
         us = u[j] if in_row[j] else 1.0
-        inv2 = 1.0 / (us * us)
-        mu, lam_terms = 0.0, 0.0
-        for r in range(m):
-            terms[r, j] = C[r, j] * inv2
-            mu += lam[r] * C[r, j]
-            lam_terms += lam[r] * terms[r, j]
-        grad[j] = 2.0 * (pu[j] + q[j]) - 2.0 * mu * inv2 / us
-        curv[j] = 2.0 * P[j, j] + 6.0 * mu * inv2 * inv2
+        grad[j] = 2.0 * (pu[j] + q[j]) - 2.0 * mu[j] * inv2[j] / us
+        curv[j] = 2.0 * P[j, j] + 6.0 * mu[j] * inv2[j] * inv2[j]
         width = max(1.0, abs(hi[j] - lo[j]))
         if u[j] >= hi[j] - const.bound_tol * width and grad[j] < 0:
             status[j] = 1.0
@@ -322,7 +342,7 @@ def _evaluate(P: FloatArray, q: FloatArray, cc: float, lo: FloatArray, hi: Float
         j_share = u[j] * pu[j] + 2.0 * q[j] * u[j]
         fw = max(grad[j] * (u[j] - lo[j]), grad[j] * (u[j] - hi[j]))
         J += j_share
-        R += j_share + lam_terms - fw
+        R += j_share + lam_terms[j] - fw
     viol = 0.0
     for r in range(m):
         total = 0.0
@@ -362,9 +382,13 @@ def _solve(A: FloatArray, X: FloatArray) -> FloatArray:
     The systems here have a subsystem's few actuators or rows; written out, a solve costs
     tens of nanoseconds, where a call into LAPACK from compiled code costs ~0.4 µs, most of
     a dual step. In place, because every caller builds its matrix and right-hand side for
-    this one solve (a copy costs as much as a small solve).
+    this one solve (a copy costs as much as a small solve). From order
+    :data:`_LAPACK_FROM` on, LAPACK's gesv.
     """
     n = A.shape[0]
+    if n >= _LAPACK_FROM:
+        X[:, :] = np.linalg.solve(A, X)
+        return X
     for i in range(n):
         p = i
         for r in range(i + 1, n):
@@ -402,7 +426,7 @@ def _qp_work_size(m: int) -> int:
 
 @njit(cache=True)
 def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, const: Record,
-          work: FloatArray, bound: NDArray[np.bool_], index: IntArray
+          work: FloatArray, bound: NDArray[np.bool_], index: IntArray, hint: FloatArray
           ) -> tuple[FloatArray, int]:
     """max g'd - ½ d'Qd subject to d >= lb (Q symmetric positive definite), by active sets.
 
@@ -412,10 +436,11 @@ def _nnqp(Q: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int, const: Re
     in one or two solves; where that block rule cycles (dense subsystems), a safeguard with
     single flips takes over after ``const.qp_block_iter`` iterations, and ``max_iter`` caps
     the rest. (:func:`_nnqp_columns` with Q given whole; ``work``, ``bound`` and ``index``
-    are its work space.) Returns d, a view of ``work``, and the number of iterations.
+    are its work space, ``hint`` its start.) Returns d, a view of ``work``, and the number of
+    iterations.
     """
     return _nnqp_columns(Q, bound[:0], Q[:, :0], Q[:0, :], g[:0], g, lb, max_iter, const,
-                         work, bound, index)
+                         work, bound, index, hint)
 
 
 # ---- the head's dual Newton system matrix-free (head_solver = "cg") ------------------------
@@ -672,18 +697,43 @@ def _head_flag_size(m: int, k: int) -> int:
 @njit(cache=True)
 def _free_system(P: FloatArray, curv: FloatArray, jac: FloatArray, grad: FloatArray,
                  idx: IntArray, H: FloatArray, X: FloatArray) -> None:
-    """X = H_FF⁻¹ [J_F' | ∇_F L] for the free outputs F = ``idx``, in place: H (f × f) is
-    filled with H_FF = 2 P_FF plus the delay curvature on the diagonal and factorised, X
-    (f × (m + 1)) filled with the right-hand sides and solved (:func:`_solve`)."""
+    """X = H_FF⁻¹ [J_F' | ∇_F L] for the free outputs F = ``idx``, in place: H and X filled
+    (:func:`_fill_free_system`), H factorised and X solved (:func:`_solve`)."""
+    _fill_free_system(P, curv, jac, grad, idx, H, X)
+    _solve(H, X)
+
+
+@njit(cache=True)
+def _fill_free_system(P: FloatArray, curv: FloatArray, jac: FloatArray, grad: FloatArray,
+                      idx: IntArray, H: FloatArray, X: FloatArray) -> None:
+    """H (f × f) = H_FF, 2 P_FF with the delay curvature on the diagonal, and X (f × (m + 1))
+    = [J_F' | ∇_F L], for the free outputs F = ``idx``."""
     f, m = idx.shape[0], jac.shape[0]
     for a in range(f):
         for b in range(f):
             H[a, b] = 2.0 * P[idx[a], idx[b]]
         H[a, a] = curv[idx[a]]
-        for r in range(m):
+    for r in range(m):  # by rows of jac (see _row_weighted)
+        for a in range(f):
             X[a, r] = jac[r, idx[a]]
+    for a in range(f):
         X[a, m] = grad[idx[a]]
-    _solve(H, X)
+
+
+def _cholesky_dual_hessian(H: FloatArray, X: FloatArray, M: FloatArray,
+                           offset: FloatArray) -> None:
+    """[M | offset] = J_F H_FF⁻¹ [J_F' | ∇_F L] from H = H_FF and X = [J_F' | ∇_F L] (both
+    overwritten), as Y_J' Y with Y = L⁻¹ X, H_FF = L L' (LAPACK's Cholesky and BLAS's
+    triangular solve, through SciPy; called from compiled code on large free sets, where
+    the call's ~10 µs are nothing). Half the work of LU and a solve of all m + 1 columns:
+    H_FF is symmetric positive definite (P's block plus positive delay curvature)."""
+    m = M.shape[0]
+    factor = scipy.linalg.cholesky(H, lower=True, overwrite_a=True, check_finite=False)
+    Y = scipy.linalg.solve_triangular(factor, X, lower=True, overwrite_b=True,
+                                      check_finite=False)
+    product = Y[:, :m].T @ Y
+    M[:, :] = product[:, :m]
+    offset[:] = product[:, m]
 
 
 @njit(cache=True)
@@ -737,23 +787,56 @@ def _model(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: FloatArray,
     if f:
         H = work[o:o + f * f].reshape((f, f))
         X = work[o + k * k:o + k * k + f * (m + 1)].reshape((f, m + 1))
-        _free_system(P, curv, jac, grad, idx, H, X)
-        for r in range(m):
-            for a in range(f):
-                for c in range(m + 1):
-                    if c < m:
-                        M[r, c] += jac[r, idx[a]] * X[a, c]
-                    else:
-                        offset[r] += jac[r, idx[a]] * X[a, c]
+        if f >= _LAPACK_FROM:
+            _fill_free_system(P, curv, jac, grad, idx, H, X)
+            with objmode():
+                _cholesky_dual_hessian(H, X, M, offset)
+        else:
+            _free_system(P, curv, jac, grad, idx, H, X)
+            _dual_hessian(jac, idx, X, M, offset)
     o += k * k + k * (m + 1)
     _newton_rhs(terms, g, free, offset, const, rhs_d)
+    if f == 0 and m >= _LAPACK_FROM:  # M = 0: the QP separates, d_r = max(rhs_r / reg_r, lb_r)
+        d = work[o:o + m]
+        for r in range(m):
+            d[r] = max(rhs_d[r] / reg[r], -lam[r])
+        warm[:] = d
+        return d, 0.0
     regularised[:, :] = M
     for r in range(m):
         regularised[r, r] += reg[r]
         lb[r] = -lam[r]
-    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const, work[o:], bound, idx_work[k:])[0]
+    hint = warm if m >= _LAPACK_FROM else warm[:0]
+    d = _nnqp(regularised, rhs_d, lb, 2 * m + 3, const, work[o:], bound, idx_work[k:],
+              hint)[0]
     warm[:] = d
     return d, _dot(d, _matvec(M, d, Md))
+
+
+@njit(cache=True)
+def _dual_hessian(jac: FloatArray, idx: IntArray, X: FloatArray, M: FloatArray,
+                  offset: FloatArray) -> None:
+    """[M | offset] += J_F X for the free outputs F = ``idx`` (X = H_FF⁻¹ [J_F' | ∇_F L],
+    f × (m + 1)), as loops or, from m or f = :data:`_LAPACK_FROM` on, one BLAS product."""
+    m, f = jac.shape[0], idx.shape[0]
+    if max(m, f) >= _LAPACK_FROM:
+        Jf = np.empty((m, f))
+        for r in range(m):
+            for a in range(f):
+                Jf[r, a] = jac[r, idx[a]]
+        product = np.dot(Jf, X)
+        for r in range(m):
+            for c in range(m):
+                M[r, c] += product[r, c]
+            offset[r] += product[r, m]
+        return
+    for r in range(m):
+        for a in range(f):
+            for c in range(m + 1):
+                if c < m:
+                    M[r, c] += jac[r, idx[a]] * X[a, c]
+                else:
+                    offset[r] += jac[r, idx[a]] * X[a, c]
 
 
 @njit(cache=True)
@@ -850,8 +933,8 @@ def _step_to_bound(z: FloatArray, lb: FloatArray, U: IntArray, x: FloatArray,
 @njit(cache=True)
 def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: FloatArray,
                   reg: FloatArray, g: FloatArray, lb: FloatArray, max_iter: int,
-                  const: Record, work: FloatArray, bound: NDArray[np.bool_], index: IntArray
-                  ) -> tuple[FloatArray, int]:
+                  const: Record, work: FloatArray, bound: NDArray[np.bool_], index: IntArray,
+                  hint: FloatArray) -> tuple[FloatArray, int]:
     """max g'd - ½ d'(Q + diag(reg))d subject to d >= lb, by :func:`_nnqp`'s active sets.
 
     Each iteration solves only on the unbound rows U (the bound ones are identity rows of
@@ -872,6 +955,12 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
     released. The objective falls at every release, so no active set comes back and the
     QP (strictly convex) terminates; ``max_iter`` more iterations remain the last net
     against rounding.
+
+    ``hint`` (m, or empty): a direction whose support the QP starts from, the previous dual
+    step's on a dense subsystem. A row at λ = 0 (lb = 0) with a positive right-hand side
+    starts bound unless the hint moved it: on a dense subsystem hundreds of rows have a
+    positive right-hand side, of which a few dozen end up in the step's support, close to
+    the last step's, and the first solves on all of them cost more than the rest of the QP.
     """
     m = g.shape[0]
     d = work[:m]
@@ -879,8 +968,9 @@ def _nnqp_columns(Q: FloatArray, held: NDArray[np.bool_], Jf: FloatArray, X: Flo
     if m == 0:
         return d, 0
     g_max = 1.0
+    hinted = hint.shape[0] == m
     for i in range(m):
-        bound[i] = lb[i] >= 0 and g[i] <= 0
+        bound[i] = lb[i] >= 0 and (g[i] <= 0 or (hinted and hint[i] <= 0))
         g_max = max(g_max, abs(g[i]))
     tiny = const.qp_tol * g_max
     unbound, support = index[:m], index[m:2 * m]
@@ -979,7 +1069,7 @@ def _model_reduced(P: FloatArray, terms: FloatArray, jac: FloatArray, curv: Floa
     M, held = np.empty((m, m)), np.zeros(m, dtype=np.bool_)
     d = _nnqp_columns(M, held, Jf, X, reg, rhs_d, -lam, 2 * m + 3, const,
                       np.empty(_qp_work_size(m)), np.empty(m, dtype=np.bool_),
-                      np.empty(2 * m, dtype=np.int64))[0]
+                      np.empty(2 * m, dtype=np.int64), rhs_d[:0])[0]
     dMd = 0.0  # d'Md over d's support, whose columns the QP's last iteration held
     for r in range(m):
         total = 0.0
@@ -1033,73 +1123,116 @@ def _entering(P: FloatArray, hi: FloatArray, C: FloatArray, lam: FloatArray, u: 
         movable[j] = status[j] != 1
     for r in range(m):
         scale_r[r] = 1.0
-        V, T = _split_row(terms, r, movable)
-        ok[r] = lam[r] <= 0 and g[r] > 0 and V > 0 and T > 0
+        ok[r] = lam[r] <= 0 and g[r] > 0
         if ok[r]:
-            scale_r[r] = np.sqrt(V / T)
+            V, T = _split_row(terms, r, movable)
+            ok[r] = V > 0 and T > 0
+            if ok[r]:
+                scale_r[r] = np.sqrt(V / T)
+    scale = u_new  # each output's scale first (by rows: see _row_weighted)
     for j in range(k):
         us[j] = u[j] if in_row[j] else 1.0
         eq[j] = False
+        scale[j] = 1.0
+    for r in range(m):
+        if ok[r]:
+            for j in range(k):
+                if C[r, j] > 0:
+                    scale[j] = max(scale[j], scale_r[r])
+                    eq[j] = movable[j]
     for j in range(k):
-        scale = 1.0
-        for r in range(m):
-            if C[r, j] > 0 and ok[r]:
-                scale = max(scale, scale_r[r])
-                eq[j] = movable[j]
         if not movable[j]:
-            scale = 1.0
-        u_new[j] = max(min(us[j] * scale, hi[j] if in_row[j] else us[j]), const.tiny)
+            scale[j] = 1.0
+        u_new[j] = max(min(us[j] * scale[j], hi[j] if in_row[j] else us[j]), const.tiny)
     for j in range(k):
         shift[j] = u_new[j] - us[j] if in_row[j] else 0.0
+    # only the rows that are fitted (ok) or held at λ > 0 are read: the others' terms, λ_r
+    # times a row of a, are 0 (a dense subsystem has hundreds of rows, a few of them in play)
+    for r in range(m):
+        if ok[r] or lam[r] > 0:
+            for j in range(k):
+                a[r, j] = 2.0 * C[r, j] / (u_new[j] * u_new[j] * u_new[j]) if C[r, j] else 0.0
+    mu = _row_weighted(C, lam, rhs)
     for j in range(k):
-        mu = 0.0
-        for r in range(m):
-            mu += lam[r] * C[r, j]
-            a[r, j] = 2.0 * C[r, j] / (u_new[j] * u_new[j] * u_new[j])
-        rhs[j] = 0.0
+        dJ = 0.0
         if eq[j]:
-            dJ = grad[j] + 2.0 * mu / (us[j] * us[j] * us[j])
+            dJ = grad[j] + 2.0 * mu[j] / (us[j] * us[j] * us[j])
             for i in range(k):
                 dJ += 2.0 * P[j, i] * shift[i]
-            for r in range(m):
-                if not ok[r]:
-                    dJ -= lam[r] * a[r, j]
-            rhs[j] = dJ
+        rhs[j] = dJ  # mu[j] is read for the last time
     for r in range(m):
-        for j in range(k):
-            aw[r, j] = a[r, j] if ok[r] and eq[j] else 0.0
-    for r in range(m):
-        for c in range(m):
-            Q[r, c] = 0.0
-            if ok[r] and ok[c]:  # aw's other rows are 0
-                for j in range(k):
-                    Q[r, c] += aw[r, j] * aw[c, j]
-    _matvec(aw, rhs, gq)
+        if not ok[r] and lam[r] > 0:
+            for j in range(k):
+                if eq[j]:
+                    rhs[j] -= lam[r] * a[r, j]
+    for r in range(m):  # aw: a on the fitted rows and outputs (the other rows are not read)
+        gq[r] = 0.0
+        if ok[r]:
+            for j in range(k):
+                aw[r, j] = a[r, j] if eq[j] else 0.0
+                gq[r] += aw[r, j] * rhs[j]
+    _entering_gram(aw, ok, eq, Q)
     diag_max = Q[0, 0]
     for r in range(m):
-        if not ok[r]:
-            gq[r] = 0.0
         diag_max = max(diag_max, Q[r, r])
         zero[r] = 0.0
     ridge = const.entering_ridge * max(0.0, diag_max) + const.tiny
     for r in range(m):
         Q[r, r] += ridge if ok[r] else 1.0
-    fit = _nnqp(Q, gq, zero, 2 * m + 3, const, work[o:], bound, index)[0]
+    fit = _nnqp(Q, gq, zero, 2 * m + 3, const, work[o:], bound, index, gq[:0])[0]
     for r in range(m):
         est[r] = fit[r] if ok[r] else 0.0
     return est, ok
 
 
 @njit(cache=True)
+def _entering_gram(aw: FloatArray, ok: NDArray[np.bool_], eq: NDArray[np.bool_],
+                   Q: FloatArray) -> None:
+    """Q = aw aw' on the ``ok`` rows, 0 elsewhere (aw's other rows are not read, its columns
+    that are not ``eq`` are 0): as loops, or from m = :data:`_LAPACK_FROM` on one BLAS product
+    of the non-zero block."""
+    m, k = aw.shape
+    if m < _LAPACK_FROM:
+        for r in range(m):
+            for c in range(m):
+                Q[r, c] = 0.0
+                if ok[r] and ok[c]:  # aw's other rows are 0
+                    for j in range(k):
+                        Q[r, c] += aw[r, j] * aw[c, j]
+        return
+    rows, cols = np.flatnonzero(ok), np.flatnonzero(eq)
+    block = np.empty((rows.shape[0], cols.shape[0]))
+    for p in range(rows.shape[0]):
+        for q in range(cols.shape[0]):
+            block[p, q] = aw[rows[p], cols[q]]
+    gram = np.dot(block, block.T)
+    Q[:, :] = 0.0
+    for p in range(rows.shape[0]):
+        for q in range(rows.shape[0]):
+            Q[rows[p], rows[q]] = gram[p, q]
+
+
+@njit(cache=True)
 def _rate(jac: FloatArray, d: FloatArray, rate: FloatArray) -> FloatArray:
     """How fast each output's Lagrangian gradient moves along the multiplier step (jac' d),
     into ``rate`` (returned)."""
-    m, k = jac.shape
-    for j in range(k):
-        rate[j] = 0.0
-        for r in range(m):
-            rate[j] += jac[r, j] * d[r]
-    return rate
+    return _row_weighted(jac, d, rate)
+
+
+@njit(cache=True)
+def _row_weighted(A: FloatArray, w: FloatArray, out: FloatArray) -> FloatArray:
+    """out = A' w, into ``out`` (returned), each sum in the order of A's rows. By rows: A
+    is stored by rows, and a column's walk jumps a row at each step (at a dense
+    subsystem's hundreds of rows and actuators, a cache miss each). Rows with w_r = 0 are
+    skipped: their terms are zeros, which leave every sum as it is (a sum that starts at
+    +0 is never -0), and on a dense subsystem most rows are slack, at λ_r = 0."""
+    m, k = A.shape
+    out[:] = 0.0
+    for r in range(m):
+        if w[r] != 0.0:
+            for j in range(k):
+                out[j] += A[r, j] * w[r]
+    return out
 
 
 @njit(cache=True)
@@ -1238,8 +1371,8 @@ def _reply(rpa: IntArray, cnt: IntArray, waiting: NDArray[np.bool_], active: boo
 @njit(cache=True)
 def _work_size(m: int, k: int) -> int:
     """Floats of a subsystem's work space in :func:`_subsystem` (m rows, k members): the
-    accepted and trial row terms (m × k each), eight k-vectors and three m-vectors."""
-    return 2 * m * k + 8 * k + 3 * m
+    accepted and trial row terms (m × k each), nine k-vectors and three m-vectors."""
+    return 2 * m * k + 9 * k + 3 * m
 
 
 @njit(cache=True)
@@ -1249,8 +1382,8 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                grad: FloatArray, views: FloatArray, views_t: FloatArray,
                waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
                rpa_work: IntArray, work: FloatArray, head_work: FloatArray,
-               head_flags: NDArray[np.bool_], head_idx: IntArray, rho: float
-               ) -> tuple[int, int, bool, float, float, int, float]:
+               head_flags: NDArray[np.bool_], head_idx: IntArray, rho: float,
+               dense_P: FloatArray) -> tuple[int, int, bool, float, float, int, float]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
@@ -1259,8 +1392,8 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     work (:func:`_work_size`), head_work (:func:`_head_work_size`), head_flags
     (:func:`_head_flag_size`) and head_idx (1 + k + 2 m) are work space, allocated once per size
     class (an allocation costs about as much as a subsystem's inner round; the head's dual
-    step carves its arrays from its own). ``rho``: the regularisation the head starts from.
-    Returns outer and inner iterations,
+    step carves its arrays from its own). ``rho``: the regularisation the head starts from;
+    ``dense_P``: see :func:`_peer_products`. Returns outer and inner iterations,
     whether it certified, gap, violation, how many of the head's CG solves fell back to
     the factorisation and the regularisation it ended with.
     """
@@ -1284,17 +1417,17 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
     rest = work[2 * m * k:]
     curv, status, trial_grad = rest[:k], rest[k:2 * k], rest[2 * k:3 * k]
     trial_curv, trial_status, u_t = rest[3 * k:4 * k], rest[4 * k:5 * k], rest[5 * k:6 * k]
-    scratch = rest[6 * k:8 * k]
-    g, trial_g = rest[8 * k:8 * k + m], rest[8 * k + m:8 * k + 2 * m]
-    direction = rest[8 * k + 2 * m:8 * k + 3 * m]  # the head's last Newton direction (CG)
+    scratch = rest[6 * k:9 * k]
+    g, trial_g = rest[9 * k:9 * k + m], rest[9 * k + m:9 * k + 2 * m]
+    direction = rest[9 * k + 2 * m:9 * k + 3 * m]  # the head's last Newton direction (CG)
     fallbacks, idx_work = head_idx[:1], head_idx[1:]
     fallbacks[0] = 0
     inner = _inner(P, D, q, lo, hi, C, lam, u, views, s, loss, stream, nb_ptr, nb_idx, cnt,
-                   pu, scratch)
+                   pu, scratch, dense_P)
     outer = 1
-    _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu)
+    _peer_products(P, u, views, lossy, nb_ptr, nb_idx, pu, dense_P)
     R, gap, viol = _evaluate(P, q, cc, lo, hi, C, lam, u, pu, in_row, terms, grad, curv,
-                             status, g, const)
+                             status, g, const, scratch)
     _to_head(rpa, cnt, waiting, loss, stream, const)
     done = gap <= s.tol_gap and viol <= s.tol_violation
     extend = True
@@ -1314,12 +1447,12 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
         u_t[:] = u
         views_t[:, :] = views
         inner += _inner(P, D, q, lo, hi, C, proposal, u_t, views_t, s, loss, stream, nb_ptr,
-                        nb_idx, cnt, pu, scratch)
+                        nb_idx, cnt, pu, scratch, dense_P)
         outer += 1
-        _peer_products(P, u_t, views_t, lossy, nb_ptr, nb_idx, pu)
+        _peer_products(P, u_t, views_t, lossy, nb_ptr, nb_idx, pu, dense_P)
         R_t, gap_t, viol_t = _evaluate(P, q, cc, lo, hi, C, proposal, u_t, pu, in_row,
                                        trial_terms, trial_grad, trial_curv, trial_status,
-                                       trial_g, const)
+                                       trial_g, const, scratch)
         _to_head(rpa, cnt, waiting, loss, stream, const)
         accepted = R_t >= R - const.accept_noise * (1.0 + abs(R))  # the bound did not decrease
         if accepted:
@@ -1418,6 +1551,7 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
     rpa_work = ints[n * _COLUMNS:n * _COLUMNS + 2 * n + 1 + n * n]
     head_idx = ints[n * _COLUMNS + 2 * n + 1 + n * n:]
     waiting, in_row, head_flags = flags[:n], flags[n:2 * n], flags[2 * n:]
+    no_dense = np.empty((0, 0))  # one allocation per class: most subsystems are small
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
@@ -1441,11 +1575,14 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
         cnt[:, :] = 0
         stream[0], stream[1] = _stream_key(seed, solve, np.uint64(g_sub)), 0
         k_views = k if loss > 0.0 else 0
+        dense_P = no_dense
+        if k >= _LAPACK_FROM and loss == 0.0:
+            dense_P = np.ascontiguousarray(P[s_pos, :k, :k])
         result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
                             waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
-                            head_flags, head_idx, rho[g_sub])
+                            head_flags, head_idx, rho[g_sub], dense_P)
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result[:5]
         fallbacks[g_sub], rho[g_sub] = result[5], result[6]
         for a in range(m):
