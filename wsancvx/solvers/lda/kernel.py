@@ -1503,7 +1503,8 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
     n_views = n if loss > 0.0 else 0
     # every subsystem's arrays are carved from buffers sized for the class's largest
     floats = np.empty(2 * n + 2 * n_views * n_views + m_max * n + m_max + 5 * n
-                      + _work_size(m_max, n) + _head_work_size(m_max, n))
+                      + _work_size(m_max, n) + _head_work_size(m_max, n)
+                      + _dense_copy_order(n, loss) ** 2)
     ints = np.empty(n * _COLUMNS + 2 * n + 1 + n * n + 1 + n + 2 * m_max, dtype=np.int64)
     flags = np.zeros(2 * n + _head_flag_size(m_max, n), dtype=np.bool_)
     stream = np.zeros(2, dtype=np.uint64)
@@ -1519,6 +1520,14 @@ def run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub:
                _borrowed(ints), _borrowed(flags), _borrowed(stream))
     # the borrowed views above die with _run_class; these keep the buffers alive until then
     floats[0], ints[0], flags[0], stream[0] = 0.0, 0, False, np.uint64(0)
+
+
+@njit(cache=True)
+def _dense_copy_order(n: int, loss: float) -> int:
+    """The order of the contiguous copy of P a class of width n keeps for the inner layer's
+    BLAS products (:func:`_peer_products`): n on lossless links from
+    :data:`_LAPACK_FROM` on, else 0."""
+    return n if n >= _LAPACK_FROM and loss == 0.0 else 0
 
 
 @njit(cache=True)
@@ -1546,12 +1555,13 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
     local = floats[o:o + m_max * n + m_max + 5 * n]
     o += m_max * n + m_max + 5 * n
     work = floats[o:o + _work_size(m_max, n)]
-    head_work = floats[o + _work_size(m_max, n):]
+    dense_size = _dense_copy_order(n, loss) ** 2
+    head_work = floats[o + _work_size(m_max, n):floats.shape[0] - dense_size]
+    dense_work = floats[floats.shape[0] - dense_size:]  # borrowed, as all the work space
     counters = ints[:n * _COLUMNS]
     rpa_work = ints[n * _COLUMNS:n * _COLUMNS + 2 * n + 1 + n * n]
     head_idx = ints[n * _COLUMNS + 2 * n + 1 + n * n:]
     waiting, in_row, head_flags = flags[:n], flags[n:2 * n], flags[2 * n:]
-    no_dense = np.empty((0, 0))  # one allocation per class: most subsystems are small
     for s_pos in range(gidx.shape[0]):
         k, g_sub = size[s_pos], sub[s_pos]
         idx = gidx[s_pos, :k]
@@ -1575,9 +1585,10 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
         cnt[:, :] = 0
         stream[0], stream[1] = _stream_key(seed, solve, np.uint64(g_sub)), 0
         k_views = k if loss > 0.0 else 0
-        dense_P = no_dense
-        if k >= _LAPACK_FROM and loss == 0.0:
-            dense_P = np.ascontiguousarray(P[s_pos, :k, :k])
+        dense_P = dense_work[:0].reshape((0, 0))
+        if _dense_copy_order(k, loss):
+            dense_P = dense_work[:k * k].reshape((k, k))
+            dense_P[:, :] = P[s_pos, :k, :k]
         result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
                             lam_s, u_s, s, const, loss, stream, cnt, grad_s,
                             views[:k_views, :k_views], views_t[:k_views, :k_views],
