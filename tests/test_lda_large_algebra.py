@@ -133,7 +133,7 @@ def test_blas_peer_products_are_the_neighbour_sums():
                                   np.empty(k * k, dtype=np.int64))
     by_lists, by_blas = np.empty(k), np.empty(k)
     views = np.empty((0, 0))
-    kernel._peer_products(P, u, views, False, ptr, idx, by_lists, np.empty((0, 0)))
+    kernel._peer_products(P, u, views, False, ptr, idx, by_lists, None)
     kernel._peer_products(P, u, views, False, ptr, idx, by_blas, np.ascontiguousarray(P))
     np.testing.assert_allclose(by_blas, by_lists, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(by_blas, P @ u, rtol=1e-12, atol=1e-12)

@@ -218,13 +218,13 @@ def _neighbours(P: FloatArray, ptr_work: IntArray, idx_work: IntArray
 @njit(cache=True)
 def _peer_products(P: FloatArray, u: FloatArray, views: FloatArray, lossy: bool,
                    nb_ptr: IntArray, nb_idx: IntArray, pu: FloatArray,
-                   dense_P: FloatArray) -> None:
+                   dense_P: FloatArray | None) -> None:
     """(P u)_j as actuator j computes it, from its neighbours' outputs (its views of them
     on lossy links) into ``pu``: the other entries of its row of P are 0. ``dense_P``: P
     as a contiguous copy on a lossless large subsystem (k >= :data:`_LAPACK_FROM`), whose
-    products are one BLAS call (its zeros add nothing); else empty."""
+    products are one BLAS call (its zeros add nothing); else None."""
     k = u.shape[0]
-    if dense_P.shape[0] == k:
+    if dense_P is not None:
         pu[:] = np.dot(dense_P, u)
         return
     for j in range(k):
@@ -265,7 +265,8 @@ def _exchange(u: FloatArray, views: FloatArray, loss: float, stream: NDArray[np.
 def _inner(P: FloatArray, D: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray,
            C: FloatArray, lam: FloatArray, u: FloatArray, views: FloatArray, s: Record,
            loss: float, stream: NDArray[np.uint64], nb_ptr: IntArray, nb_idx: IntArray,
-           cnt: IntArray, pu: FloatArray, scratch: FloatArray, dense_P: FloatArray) -> int:
+           cnt: IntArray, pu: FloatArray, scratch: FloatArray, dense_P: FloatArray | None
+           ) -> int:
     """The inner layer: rounds of exact local minimisation until no output moves and (on
     lossy links) every view is current; u and views in place (``pu`` (k) and ``scratch``
     (2 k): work space; ``dense_P``: see :func:`_peer_products`). Returns the rounds."""
@@ -1383,7 +1384,7 @@ def _subsystem(P: FloatArray, D: FloatArray, q: FloatArray, cc: float, lo: Float
                waiting: NDArray[np.bool_], pu: FloatArray, in_row: NDArray[np.bool_],
                rpa_work: IntArray, work: FloatArray, head_work: FloatArray,
                head_flags: NDArray[np.bool_], head_idx: IntArray, rho: float,
-               dense_P: FloatArray) -> tuple[int, int, bool, float, float, int, float]:
+               dense_P: FloatArray | None) -> tuple[int, int, bool, float, float, int, float]:
     """Both layers on one subsystem until it is certified or capped.
 
     lam, u and grad (∇_u L at the final point, without the bound multipliers) are written
@@ -1585,15 +1586,23 @@ def _run_class(P: FloatArray, D: FloatArray, gidx: IntArray, size: IntArray, sub
         cnt[:, :] = 0
         stream[0], stream[1] = _stream_key(seed, solve, np.uint64(g_sub)), 0
         k_views = k if loss > 0.0 else 0
-        dense_P = dense_work[:0].reshape((0, 0))
+        # Two calls, so that Numba compiles _subsystem twice: with the dense copy of P,
+        # and with None, where the BLAS product is pruned at compile time (its mere
+        # presence costs the small subsystems' inner rounds ~10 % of the kernel).
         if _dense_copy_order(k, loss):
             dense_P = dense_work[:k * k].reshape((k, k))
             dense_P[:, :] = P[s_pos, :k, :k]
-        result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s, C,
-                            lam_s, u_s, s, const, loss, stream, cnt, grad_s,
-                            views[:k_views, :k_views], views_t[:k_views, :k_views],
-                            waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
-                            head_flags, head_idx, rho[g_sub], dense_P)
+            result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s,
+                                C, lam_s, u_s, s, const, loss, stream, cnt, grad_s,
+                                views[:k_views, :k_views], views_t[:k_views, :k_views],
+                                waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
+                                head_flags, head_idx, rho[g_sub], dense_P)
+        else:
+            result = _subsystem(P[s_pos, :k, :k], D[s_pos, :k], q_s, cc[g_sub], lo_s, hi_s,
+                                C, lam_s, u_s, s, const, loss, stream, cnt, grad_s,
+                                views[:k_views, :k_views], views_t[:k_views, :k_views],
+                                waiting[:k], pu[:k], in_row[:k], rpa_work, work, head_work,
+                                head_flags, head_idx, rho[g_sub], None)
         outer[g_sub], inner[g_sub], done[g_sub], gap[g_sub], viol[g_sub] = result[:5]
         fallbacks[g_sub], rho[g_sub] = result[5], result[6]
         for a in range(m):
