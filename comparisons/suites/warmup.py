@@ -112,6 +112,20 @@ def _warm_method(name: str) -> None:
     kinds = (True, False) if method_info(name).handles_delay else (False,)
     for with_delay in kinds:
         make_method(name).solve(tiny_problem(with_delay))
+    if name == "lda":  # a dense subsystem too: LAPACK, BLAS and SciPy's first calls
+        make_method(name).solve(dense_problem())
+
+
+def dense_problem() -> PrimalProblem:
+    """The first step of one dense subsystem just above the order from which ``lda``'s head
+    calls LAPACK and BLAS (``kernel._LAPACK_FROM``)."""
+    from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
+    from wsancvx.scenario import build_scenario, preset
+    from wsancvx.solvers.lda.kernel import _LAPACK_FROM
+
+    n = _LAPACK_FROM + 2
+    config = preset("paper", roi=60, r_x=8, n_a=n, n_p=n, n_s=3 * n)
+    return relax_infeasible_rows(first_step_problem(build_scenario(config, 0)))[0]
 
 
 @lru_cache(maxsize=1)
