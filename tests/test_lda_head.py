@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import wsancvx.solvers.lda.kernel as kernel
+from comparisons.bench.lda_dense import dense_instance
 from wsancvx.errors import ConfigError
-from wsancvx.problem import PrimalProblem
-from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
+from wsancvx.problem.construction import relax_infeasible_rows
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.simulation.noise_free import problem_sequence
@@ -21,12 +21,6 @@ from wsancvx.solvers import make_method
 from wsancvx.solvers.lda.settings import CONSTANTS
 
 CERTIFIED = 1e-9  # the stopping rule's gap and violation (the shared certificate's too)
-
-
-def _dense(n: int) -> PrimalProblem:
-    """The first step of the dense family: one connected subsystem of n actuators."""
-    config = preset("paper", roi=60, r_x=8, n_a=n, n_p=n, n_s=3 * n)
-    return relax_infeasible_rows(first_step_problem(build_scenario(config, 0)))[0]
 
 
 def _assert_same_optimum(cg: SolveResult, dense: SolveResult) -> None:
@@ -42,7 +36,7 @@ def _assert_same_optimum(cg: SolveResult, dense: SolveResult) -> None:
 
 @pytest.mark.parametrize("n", [40, 100])
 def test_cg_reaches_the_dense_optimum_on_dense_subsystems(n):
-    problem = _dense(n)
+    problem = dense_instance(n)
     dense = make_method("lda").solve(problem)
     cg = make_method("lda", head_solver="cg").solve(problem)
     assert dense.extras["subsystems"] == 1  # one connected subsystem: the head does it all
@@ -64,7 +58,7 @@ def test_cg_follows_the_dense_head_along_the_paper_loop():
 
 
 def test_capped_cg_falls_back_to_the_factorisation_and_counts_it(monkeypatch):
-    problem = _dense(40)
+    problem = dense_instance(40)
     dense = make_method("lda").solve(problem)
     monkeypatch.setattr(kernel, "CONSTANTS", CONSTANTS._replace(cg_max_iter=1))
     cg = make_method("lda", head_solver="cg").solve(problem)

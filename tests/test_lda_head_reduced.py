@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import wsancvx.solvers.lda.kernel as kernel
-from wsancvx.problem import PrimalProblem
-from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
+from comparisons.bench.lda_dense import dense_instance
+from wsancvx.problem.construction import relax_infeasible_rows
 from wsancvx.problem.result import SolveResult, Status
 from wsancvx.scenario import build_scenario, preset
 from wsancvx.simulation.noise_free import problem_sequence
@@ -24,12 +24,6 @@ from wsancvx.solvers.lda.settings import CONSTANTS, as_record
 
 CERTIFIED = 1e-9  # the stopping rule's gap and violation (the shared certificate's too)
 CONST = as_record(CONSTANTS)[0]  # the constants as the kernel receives them
-
-
-def _dense(n: int) -> PrimalProblem:
-    """The first step of the dense family: one connected subsystem of n actuators."""
-    config = preset("paper", roi=60, r_x=8, n_a=n, n_p=n, n_s=3 * n)
-    return relax_infeasible_rows(first_step_problem(build_scenario(config, 0)))[0]
 
 
 def _assert_identical(reduced: SolveResult, dense: SolveResult) -> None:
@@ -49,7 +43,7 @@ def _assert_identical(reduced: SolveResult, dense: SolveResult) -> None:
 
 @pytest.mark.parametrize(("n", "loss"), [(40, 0.0), (40, 0.2)])
 def test_reduced_is_the_dense_head_on_dense_subsystems(n, loss):
-    problem = _dense(n)
+    problem = dense_instance(n)
     dense = make_method("lda", head_solver="dense", loss=loss, seed=3).solve(problem)
     reduced = make_method("lda", head_solver="reduced", loss=loss, seed=3).solve(problem)
     assert dense.extras["subsystems"] == 1  # one connected subsystem: the head does it all
@@ -61,7 +55,7 @@ def test_reduced_reaches_the_dense_heads_optimum_above_the_lapack_threshold():
     multiplies by BLAS, ``reduced`` fills its columns by loops: the same run, to rounding."""
     n = 100
     assert n >= kernel._LAPACK_FROM
-    problem = _dense(n)
+    problem = dense_instance(n)
     dense = make_method("lda", head_solver="dense").solve(problem)
     reduced = make_method("lda", head_solver="reduced").solve(problem)
     for result in (reduced, dense):
@@ -228,7 +222,7 @@ def test_qp_single_steps_reach_kkt_on_ill_conditioned_qps(seed):
 
 
 def test_head_clock_times_the_dual_steps_only_when_asked():
-    problem = _dense(40)
+    problem = dense_instance(40)
     quiet = make_method("lda")
     timed = make_method("lda")
     timed.settings = timed.settings._replace(time_head=1)

@@ -14,10 +14,8 @@ import numpy as np
 import pytest
 
 import wsancvx.solvers.lda.kernel as kernel
-from wsancvx.problem import PrimalProblem
-from wsancvx.problem.construction import first_step_problem, relax_infeasible_rows
+from comparisons.bench.lda_dense import dense_instance
 from wsancvx.problem.result import Status
-from wsancvx.scenario import build_scenario, preset
 from wsancvx.solvers import make_method
 from wsancvx.solvers.lda.settings import CONSTANTS, as_record
 
@@ -182,14 +180,9 @@ def test_qp_from_a_hinted_support_reaches_the_same_step(seed):
         np.testing.assert_allclose(hinted, plain, rtol=1e-8, atol=1e-10)
 
 
-def _dense(n: int) -> PrimalProblem:
-    config = preset("paper", roi=60, r_x=8, n_a=n, n_p=n, n_s=3 * n)
-    return relax_infeasible_rows(first_step_problem(build_scenario(config, 1)))[0]
-
-
 @pytest.mark.parametrize("n", [LARGE, 90])
 def test_lda_on_large_dense_subsystems_reaches_ipopts_optimum(n):
-    problem = _dense(n)
+    problem = dense_instance(n, seed=1)
     lda = make_method("lda").solve(problem)
     assert lda.extras["subsystems"] == 1
     assert lda.status is Status.OPTIMAL, lda.message
